@@ -1,0 +1,59 @@
+//! Deterministic parallel loops: results must not depend on the thread count.
+//!
+//! Work is cut into chunks of a fixed size (not a size that depends on the number of
+//! threads), and reductions add the chunk results in chunk order, so 1 and 2 threads give
+//! the same bits.
+
+use rayon::prelude::*;
+
+/// Rows per parallel work item; fixed so that reductions are thread-count independent.
+pub const CHUNK: usize = 2048;
+
+/// Sum of `f(i)` for `i` in `0..n`, added in a fixed order whatever the thread count.
+pub fn sum_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    let partial: Vec<f64> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let lo = c * CHUNK;
+            let hi = (lo + CHUNK).min(n);
+            (lo..hi).map(&f).sum::<f64>()
+        })
+        .collect();
+    partial.into_iter().sum()
+}
+
+/// Maximum of `f(i)` for `i` in `0..n` (0 when empty); max is order-independent.
+pub fn max_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let lo = c * CHUNK;
+            let hi = (lo + CHUNK).min(n);
+            (lo..hi).map(&f).fold(0.0_f64, f64::max)
+        })
+        .reduce(|| 0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sum_is_identical_for_one_and_two_threads() {
+        let f = |i: usize| ((i as f64) * 0.37).sin() * 1e-3 + 1.0 / (i as f64 + 1.0);
+        let n = 100_000;
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let a = one.install(|| sum_by_index(n, f));
+        let b = two.install(|| sum_by_index(n, f));
+        assert_eq!(a.to_bits(), b.to_bits());
+        assert_eq!(max_by_index(3, |i| i as f64), 2.0);
+        assert_eq!(max_by_index(0, |i| i as f64), 0.0);
+    }
+}

@@ -1,0 +1,441 @@
+//! Runs a scenario's protocol stage by stage and writes its outputs.
+//!
+//! Outputs go to one folder: `summary.json` and one CSV (and chart) per recorded table. They
+//! are written atomically at every stage end and when a run stops early, so a failure loses
+//! nothing already measured.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use bevy_ecs::prelude::*;
+use serde_json::{Map, Value, json};
+
+use crate::components::*;
+use crate::resources::{Diagnosis, SimClock, TimeStep};
+use crate::scenario::{LoadedScenario, Scenario, ScenarioError, TableKind, Until, build};
+use crate::simulation::Simulation;
+use crate::systems::output::recorders::Recorders;
+use crate::systems::output::{atomic, figures};
+use crate::systems::statistics::{Measurements, measure};
+use crate::table::single_chunk;
+
+/// Where and how to run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Output folder.
+    pub out_dir: PathBuf,
+    /// Worker threads (None: all cores).
+    pub threads: Option<usize>,
+    /// No progress bar.
+    pub quiet: bool,
+}
+
+/// Why a run could not complete.
+#[derive(Debug)]
+pub enum RunError {
+    /// The scenario asks for something impossible (names the file and key).
+    Scenario(ScenarioError),
+    /// The simulation went wrong (instability, bad time step); outputs so far are written.
+    Unstable(Diagnosis),
+    /// A stage's end condition was not met within its step budget.
+    StageBudget {
+        /// Stage name.
+        stage: String,
+        /// Steps taken.
+        steps: u64,
+    },
+    /// Files could not be written.
+    Io(String),
+}
+
+impl std::fmt::Display for RunError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunError::Scenario(e) => write!(f, "{e}"),
+            RunError::Unstable(d) => write!(f, "the simulation stopped: {d}"),
+            RunError::StageBudget { stage, steps } => write!(
+                f,
+                "stage `{stage}` did not reach its end condition within {steps} steps (max_steps)"
+            ),
+            RunError::Io(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for RunError {}
+
+/// Default step budget of a stage whose condition is not a step count.
+pub const DEFAULT_MAX_STEPS: u64 = 50_000_000;
+
+/// Runs a loaded scenario; returns the summary that was written.
+pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = opts.threads {
+        builder = builder.num_threads(n);
+    }
+    let pool = builder
+        .build()
+        .map_err(|e| RunError::Io(format!("cannot start worker threads: {e}")))?;
+    std::fs::create_dir_all(&opts.out_dir).map_err(|e| {
+        RunError::Io(format!(
+            "cannot create the output folder {}: {e}",
+            opts.out_dir.display()
+        ))
+    })?;
+    let threads = pool.current_num_threads();
+    pool.install(|| execute(loaded, opts, threads))
+}
+
+/// What one stage did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageRecord {
+    /// Stage name.
+    pub name: String,
+    /// Steps taken.
+    pub steps: u64,
+    /// Simulated time spent, s.
+    pub simulated_time_s: f64,
+    /// Wall-clock time spent, s.
+    pub wall_seconds: f64,
+}
+
+/// Runs the stages of `s` on a simulation built from it, without writing files; calls
+/// `on_stage_end` after each stage. This is the headless entry point tests use.
+pub fn run_protocol(
+    sim: &mut Simulation,
+    s: &Scenario,
+    file: &str,
+    quiet: bool,
+    mut on_stage_end: impl FnMut(&mut Simulation, &[StageRecord]) -> Result<(), RunError>,
+) -> (Vec<StageRecord>, Option<RunError>) {
+    let mut progress = Progress::new(quiet);
+    let mut stages = Vec::new();
+    let mut failure = None;
+    for (i, st) in s.stages.iter().enumerate() {
+        if let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
+            failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
+            break;
+        }
+        let t0 = sim.time();
+        let stage_start = Instant::now();
+        let result = match &st.until {
+            Some(until) => run_stage(sim, until, st.max_steps, &st.name, &mut progress),
+            None => Ok(0),
+        };
+        let steps = match result {
+            Ok(n) => n,
+            Err(e) => {
+                failure = Some(e);
+                break;
+            }
+        };
+        stages.push(StageRecord {
+            name: st.name.clone(),
+            steps,
+            simulated_time_s: sim.time() - t0,
+            wall_seconds: stage_start.elapsed().as_secs_f64(),
+        });
+        if let Err(e) = on_stage_end(sim, &stages) {
+            failure = Some(e);
+            break;
+        }
+    }
+    progress.finish();
+    (stages, failure)
+}
+
+fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result<Value, RunError> {
+    let s = &loaded.scenario;
+    let file = loaded.path.display().to_string();
+    let started = Instant::now();
+    let mut sim = build::simulation(s);
+    let (stages, failure) = run_protocol(&mut sim, s, &file, opts.quiet, |sim, stages| {
+        write_outputs(sim, loaded, opts, threads, stages, started, None).map(|_| ())
+    });
+    let summary = write_outputs(
+        &mut sim,
+        loaded,
+        opts,
+        threads,
+        &stages,
+        started,
+        failure.as_ref(),
+    )?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(summary),
+    }
+}
+
+/// Steps one stage until its condition holds; returns the steps taken.
+fn run_stage(
+    sim: &mut Simulation,
+    until: &Until,
+    max_steps: Option<u64>,
+    name: &str,
+    progress: &mut Progress,
+) -> Result<u64, RunError> {
+    let budget = max_steps.or(until.steps).unwrap_or(DEFAULT_MAX_STEPS);
+    let t0 = sim.time();
+    let mut first_ratio: Option<f64> = None;
+    for k in 1..=budget {
+        sim.step().map_err(RunError::Unstable)?;
+        let (done, fraction) = condition(sim, until, k, t0, &mut first_ratio);
+        progress.update(name, fraction);
+        if done {
+            return Ok(k);
+        }
+    }
+    if until.steps.is_some() {
+        return Ok(budget);
+    }
+    Err(RunError::StageBudget {
+        stage: name.to_string(),
+        steps: budget,
+    })
+}
+
+/// Relative tolerance on overlap and time targets, so that a target reached up to
+/// floating-point round-off counts as reached.
+const TARGET_TOLERANCE: f64 = 1e-9;
+
+fn condition(
+    sim: &mut Simulation,
+    until: &Until,
+    k: u64,
+    t0: f64,
+    first_ratio: &mut Option<f64>,
+) -> (bool, f64) {
+    if let Some(n) = until.steps {
+        return (k >= n, k as f64 / n as f64);
+    }
+    if let Some(t) = until.time {
+        let dt = sim.time() - t0;
+        return (dt >= t * (1.0 - TARGET_TOLERANCE), dt / t);
+    }
+    if let Some(x) = until.overlap_above {
+        let o = max_ball_overlap(&mut sim.world);
+        let tol = TARGET_TOLERANCE * x.abs().max(f64::MIN_POSITIVE);
+        return (o >= x - tol, (o / x).clamp(0.0, 1.0));
+    }
+    if let Some(x) = until.overlap_below {
+        let o = max_ball_overlap(&mut sim.world);
+        let tol = TARGET_TOLERANCE * x.abs().max(1e-300);
+        return (o <= x + tol, 0.0);
+    }
+    if let Some(r) = until.unbalanced_force_ratio {
+        let m = *sim.world.resource::<Measurements>();
+        if m.step != sim.steps() {
+            return (false, progress_of_ratio(*first_ratio, None, r));
+        }
+        let now = m.unbalanced_force_ratio;
+        first_ratio.get_or_insert(now);
+        return (now <= r, progress_of_ratio(*first_ratio, Some(now), r));
+    }
+    (true, 1.0)
+}
+
+fn progress_of_ratio(first: Option<f64>, now: Option<f64>, target: f64) -> f64 {
+    match (first, now) {
+        (Some(a), Some(b)) if a > target && b.is_finite() && a.is_finite() => {
+            ((a / b).ln() / (a / target).ln()).clamp(0.0, 1.0)
+        }
+        _ => 0.0,
+    }
+}
+
+/// The largest overlap of any listed ball-ball pair, from the current positions, m.
+pub fn max_ball_overlap(world: &mut World) -> f64 {
+    let mut balls = world.query_filtered::<(&Position, &Radius), With<Ball>>();
+    let (pos, rad): (Vec<_>, Vec<_>) = match balls
+        .contiguous_iter(world)
+        .ok()
+        .and_then(|c| single_chunk(c, "balls"))
+    {
+        Some((p, r)) => (p.to_vec(), r.to_vec()),
+        None => return f64::NEG_INFINITY,
+    };
+    let mut q = world.query_filtered::<&ContactEnds, With<Contact>>();
+    let mut best = f64::NEG_INFINITY;
+    if let Some(ends) = q
+        .contiguous_iter(world)
+        .ok()
+        .and_then(|c| single_chunk(c, "contacts"))
+    {
+        for e in ends.iter().filter(|e| !e.is_wall()) {
+            let (a, b) = (e.a as usize, e.b as usize);
+            best = best.max(rad[a].0 + rad[b].0 - (pos[b].0 - pos[a].0).length());
+        }
+    }
+    best
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_outputs(
+    sim: &mut Simulation,
+    loaded: &LoadedScenario,
+    opts: &RunOptions,
+    threads: usize,
+    stages: &[StageRecord],
+    started: Instant,
+    failure: Option<&RunError>,
+) -> Result<Value, RunError> {
+    let io =
+        |e: std::io::Error, p: &Path| RunError::Io(format!("cannot write {}: {e}", p.display()));
+    let dir = &opts.out_dir;
+    let mut files = Vec::new();
+    let tables: Vec<(TableKind, crate::systems::output::recorders::Table)> = sim
+        .world
+        .resource::<Recorders>()
+        .tables
+        .iter()
+        .map(|(k, t)| (*k, t.clone()))
+        .collect();
+    for (kind, table) in &tables {
+        let path = dir.join(format!("{}.csv", kind.file_stem()));
+        table.write_csv(&path).map_err(|e| io(e, &path))?;
+        files.push(
+            path.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        );
+        if let Some(png) =
+            figures::chart_for(*kind, table, dir).map_err(|e| RunError::Io(e.to_string()))?
+        {
+            files.push(png);
+        }
+    }
+    let summary = summary(
+        sim,
+        &loaded.scenario,
+        &loaded.name(),
+        threads,
+        stages,
+        started,
+        failure,
+        files,
+    );
+    let path = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
+    atomic::write(&path, text.as_bytes()).map_err(|e| io(e, &path))?;
+    Ok(summary)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn summary(
+    sim: &mut Simulation,
+    s: &Scenario,
+    name: &str,
+    threads: usize,
+    stages: &[StageRecord],
+    started: Instant,
+    failure: Option<&RunError>,
+    files: Vec<String>,
+) -> Value {
+    let m = measure(&mut sim.world);
+    let balls = sim.ball_count();
+    let contacts = m.active_contacts;
+    let clock = *sim.world.resource::<SimClock>();
+    let ts = *sim.world.resource::<TimeStep>();
+    let mut out = Map::new();
+    out.insert("scenario".into(), json!(name));
+    out.insert("seed".into(), json!(s.seed));
+    out.insert("balls".into(), json!(balls));
+    out.insert("contacts".into(), json!(contacts));
+    out.insert("listed_pairs".into(), json!(sim.contact_count()));
+    out.insert("bonded_contacts".into(), json!(m.bonded_contacts));
+    out.insert("yielded_contacts".into(), json!(m.yielded_contacts));
+    out.insert("broken_bonds".into(), json!(m.broken_bonds));
+    out.insert("steps".into(), json!(clock.step));
+    out.insert("simulated_time_s".into(), json!(clock.time));
+    out.insert("time_step_s".into(), json!(ts.dt));
+    out.insert("critical_time_step_s".into(), finite_or_null(ts.critical));
+    out.insert(
+        "wall_seconds".into(),
+        json!(started.elapsed().as_secs_f64()),
+    );
+    out.insert("threads".into(), json!(threads));
+    out.insert("plugins".into(), json!(sim.plugins()));
+    out.insert(
+        "unbalanced_force_ratio".into(),
+        finite_or_null(m.unbalanced_force_ratio),
+    );
+    out.insert("kinetic_energy_j".into(), json!(m.kinetic_energy));
+    out.insert(
+        "stages".into(),
+        Value::Array(
+            stages
+                .iter()
+                .map(|r| {
+                    json!({"name": r.name, "steps": r.steps, "simulated_time_s": r.simulated_time_s, "wall_seconds": r.wall_seconds})
+                })
+                .collect(),
+        ),
+    );
+    out.insert("files".into(), json!(files));
+    out.insert("completed".into(), json!(failure.is_none()));
+    if let Some(f) = failure {
+        out.insert("failure".into(), json!(f.to_string()));
+    }
+    Value::Object(out)
+}
+
+fn finite_or_null(x: f64) -> Value {
+    if x.is_finite() { json!(x) } else { Value::Null }
+}
+
+/// A progress bar with ETA on runs longer than a second, none when quiet.
+struct Progress {
+    quiet: bool,
+    started: Instant,
+    last: Instant,
+    bar: Option<indicatif::ProgressBar>,
+    stage: String,
+}
+
+impl Progress {
+    fn new(quiet: bool) -> Self {
+        Self {
+            quiet,
+            started: Instant::now(),
+            last: Instant::now(),
+            bar: None,
+            stage: String::new(),
+        }
+    }
+
+    fn update(&mut self, stage: &str, fraction: f64) {
+        if self.quiet {
+            return;
+        }
+        let now = Instant::now();
+        if now.duration_since(self.last).as_millis() < 100 {
+            return;
+        }
+        self.last = now;
+        if self.bar.is_none() && now.duration_since(self.started).as_secs_f64() > 1.0 {
+            let bar = indicatif::ProgressBar::new(1000);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{msg:>12} [{elapsed_precise}] {wide_bar} {percent:>3}% eta {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            self.bar = Some(bar);
+        }
+        if let Some(bar) = &self.bar {
+            if self.stage != stage {
+                self.stage = stage.to_string();
+                bar.set_message(self.stage.clone());
+                bar.reset();
+            }
+            bar.set_position((fraction.clamp(0.0, 1.0) * 1000.0) as u64);
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}

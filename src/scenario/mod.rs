@@ -1,0 +1,428 @@
+//! Scenario files: the scripting layer. A scene (bodies, contact models, motion settings)
+//! and a sequence of stages, each saying what it switches on or off and when it ends, so a
+//! file reads as the experiment's protocol. TOML, `version = 1`, unknown keys are errors.
+//!
+//! [`load`] reads a file (with `--set` overrides applied before validation, so both get
+//! the same checks); [`build`] turns a scenario into a [`crate::Simulation`].
+
+pub mod build;
+pub mod error;
+pub mod overrides;
+pub mod validate;
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub use error::ScenarioError;
+
+/// The only format version this build reads.
+pub const VERSION: u32 = 1;
+
+/// A whole scenario file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Format version, must be 1.
+    pub version: u32,
+    /// Name; outputs go to `out/<name>` by default (the file stem if absent).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Free text.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// Seed of every random choice (packing); same seed, same result.
+    #[serde(default)]
+    pub seed: u64,
+    /// Bodies present at the start.
+    #[serde(default)]
+    pub bodies: Bodies,
+    /// Contact models.
+    pub contact: ContactSection,
+    /// Integration and damping.
+    #[serde(default)]
+    pub motion: Motion,
+    /// The protocol.
+    #[serde(rename = "stage", default)]
+    pub stages: Vec<Stage>,
+}
+
+/// Bodies present at the start.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bodies {
+    /// Ball density, kg/m^3 (the paper: 290 / (1 - 0.32)).
+    #[serde(default)]
+    pub density: Option<f64>,
+    /// Balls listed one by one.
+    #[serde(default)]
+    pub balls: Vec<BallEntry>,
+    /// Walls listed one by one.
+    #[serde(default)]
+    pub walls: Vec<WallEntry>,
+}
+
+/// One ball.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BallEntry {
+    /// Centre, m.
+    pub position: [f64; 3],
+    /// Radius, m.
+    pub radius: f64,
+    /// Initial velocity, m/s.
+    #[serde(default)]
+    pub velocity: [f64; 3],
+    /// `free` (default) or `prescribed` (keeps its velocity).
+    #[serde(default)]
+    pub motion: MotionKind,
+}
+
+/// How a ball moves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionKind {
+    /// Newton's law.
+    #[default]
+    Free,
+    /// Prescribed velocity.
+    Prescribed,
+}
+
+/// One planar wall.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallEntry {
+    /// Name stages refer to.
+    pub name: String,
+    /// A point of the plane, m.
+    pub point: [f64; 3],
+    /// Normal pointing toward the balls (normalised on load).
+    pub normal: [f64; 3],
+    /// Velocity, m/s.
+    #[serde(default)]
+    pub velocity: [f64; 3],
+}
+
+/// Contact models of the two groups, and optional viscous damping.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactSection {
+    /// Ball-ball contacts.
+    #[serde(default)]
+    pub ball_ball: Option<ContactModelEntry>,
+    /// Ball-wall contacts.
+    #[serde(default)]
+    pub ball_wall: Option<ContactModelEntry>,
+    /// Viscous contact damping.
+    #[serde(default)]
+    pub viscous: Option<ViscousEntry>,
+}
+
+/// Which law a group uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelKind {
+    /// Linear spring, Coulomb friction.
+    Linear,
+    /// Linear contact bond.
+    LinearContactBond,
+    /// Compression-softening bond.
+    Csb,
+}
+
+/// A contact model and its parameters, as written in a file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactModelEntry {
+    /// The law.
+    pub model: ModelKind,
+    /// Effective modulus E*, Pa (deformability method, with `kratio`).
+    #[serde(default)]
+    pub emod: Option<f64>,
+    /// kn / ks.
+    #[serde(default)]
+    pub kratio: Option<f64>,
+    /// Normal stiffness given directly, N/m (instead of `emod`).
+    #[serde(default)]
+    pub kn: Option<f64>,
+    /// Shear stiffness given directly, N/m (default kn).
+    #[serde(default)]
+    pub ks: Option<f64>,
+    /// Coulomb friction coefficient.
+    #[serde(default)]
+    pub friction: f64,
+    /// CSB yield overlap over (R1 + R2), used as is.
+    #[serde(default)]
+    pub eps_y: Option<f64>,
+    /// CSB yield strain coefficient as in the paper's Table 2 (needs `eps_ysc_factor`).
+    #[serde(default)]
+    pub eps_ysc: Option<f64>,
+    /// eps_y = eps_ysc x eps_ysc_factor (spec Section 8: our reading of Table 2).
+    #[serde(default)]
+    pub eps_ysc_factor: Option<f64>,
+    /// CSB residual stress coefficient, [0, 1].
+    #[serde(default)]
+    pub rsc: Option<f64>,
+    /// Bond tensile strength (Pa or N by `strength_unit`).
+    #[serde(default)]
+    pub tensile_strength: Option<f64>,
+    /// Bond shear strength (Pa or N by `strength_unit`).
+    #[serde(default)]
+    pub shear_strength: Option<f64>,
+    /// `stress` (default: times pi r^2) or `force`.
+    #[serde(default)]
+    pub strength_unit: Option<crate::systems::contact::model::StrengthUnit>,
+}
+
+/// Viscous damping ratios.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViscousEntry {
+    /// Normal critical damping ratio, [0, 1].
+    #[serde(default)]
+    pub normal: f64,
+    /// Shear critical damping ratio, [0, 1].
+    #[serde(default)]
+    pub shear: f64,
+}
+
+/// A time step: `"auto"` or seconds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum TimeStepEntry {
+    /// Fixed seconds.
+    Fixed(f64),
+    /// `"auto"`.
+    Keyword(String),
+}
+
+/// Integration and damping.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Motion {
+    /// Local damping alpha, [0, 1).
+    #[serde(default)]
+    pub local_damping: f64,
+    /// `"auto"` or a fixed step in seconds.
+    #[serde(default = "default_time_step")]
+    pub time_step: TimeStepEntry,
+    /// Safety factor of the automatic step, (0, 1].
+    #[serde(default = "default_safety")]
+    pub safety: f64,
+    /// Gravity, m/s^2.
+    #[serde(default)]
+    pub gravity: [f64; 3],
+    /// Ball rotation: `"auto"` (when any contact has shear), `"on"`, `"off"`.
+    #[serde(default)]
+    pub rotation: RotationEntry,
+    /// Neighbour skin as a fraction of the mean ball radius.
+    #[serde(default = "default_skin")]
+    pub skin: f64,
+    /// Steps between measurements used by stage conditions.
+    #[serde(default = "default_measure_every")]
+    pub measure_every: u64,
+}
+
+fn default_time_step() -> TimeStepEntry {
+    TimeStepEntry::Keyword("auto".into())
+}
+fn default_safety() -> f64 {
+    0.8
+}
+fn default_skin() -> f64 {
+    0.2
+}
+fn default_measure_every() -> u64 {
+    50
+}
+
+impl Default for Motion {
+    fn default() -> Self {
+        Self {
+            local_damping: 0.0,
+            time_step: default_time_step(),
+            safety: default_safety(),
+            gravity: [0.0; 3],
+            rotation: RotationEntry::Auto,
+            skin: default_skin(),
+            measure_every: default_measure_every(),
+        }
+    }
+}
+
+/// Rotation switch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RotationEntry {
+    /// Rotate when contacts carry shear.
+    #[default]
+    Auto,
+    /// Always.
+    On,
+    /// Never.
+    Off,
+}
+
+/// One stage of the protocol: actions at its start, what it records, when it ends.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stage {
+    /// Name (unique in the file).
+    pub name: String,
+    /// Set ball velocities (by ball id).
+    #[serde(default)]
+    pub ball_velocity: Vec<BallVelocityAction>,
+    /// Set wall velocities (by wall name).
+    #[serde(default)]
+    pub wall_velocity: Vec<WallVelocityAction>,
+    /// Remove walls (by name).
+    #[serde(default)]
+    pub remove_walls: Vec<String>,
+    /// Switch contact models from this stage on.
+    #[serde(default)]
+    pub contact: Option<ContactSection>,
+    /// Change local damping from this stage on.
+    #[serde(default)]
+    pub local_damping: Option<f64>,
+    /// Tables to record in this stage.
+    #[serde(default)]
+    pub record: Vec<RecordEntry>,
+    /// End condition; a stage without one only applies its actions.
+    #[serde(default)]
+    pub until: Option<Until>,
+    /// Give up after this many steps (an error: the condition was not met).
+    #[serde(default)]
+    pub max_steps: Option<u64>,
+}
+
+/// Sets one ball's velocity.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BallVelocityAction {
+    /// Ball id (its index in `bodies.balls`).
+    pub ball: u32,
+    /// Velocity, m/s.
+    pub velocity: [f64; 3],
+}
+
+/// Sets one wall's velocity.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallVelocityAction {
+    /// Wall name.
+    pub wall: String,
+    /// Velocity, m/s.
+    pub velocity: [f64; 3],
+}
+
+/// Tables a stage can record.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TableKind {
+    /// `time,overlap,normal_force,...` of every ball-ball contact.
+    ContactForce,
+    /// `time,kinetic_energy,elastic_energy,total_energy`.
+    Energy,
+}
+
+impl TableKind {
+    /// File stem of the CSV.
+    pub fn file_stem(self) -> &'static str {
+        match self {
+            TableKind::ContactForce => "contact_force",
+            TableKind::Energy => "energy",
+        }
+    }
+}
+
+/// Records a table every `every` steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordEntry {
+    /// Which table.
+    pub table: TableKind,
+    /// Steps between rows.
+    #[serde(default = "one")]
+    pub every: u64,
+}
+
+fn one() -> u64 {
+    1
+}
+
+/// When a stage ends: exactly one condition.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Until {
+    /// Steps taken in the stage.
+    #[serde(default)]
+    pub steps: Option<u64>,
+    /// Simulated time spent in the stage, s.
+    #[serde(default)]
+    pub time: Option<f64>,
+    /// The largest ball-ball overlap reaches at least this, m.
+    #[serde(default)]
+    pub overlap_above: Option<f64>,
+    /// The largest ball-ball overlap falls to at most this, m.
+    #[serde(default)]
+    pub overlap_below: Option<f64>,
+    /// The unbalanced-force ratio falls to at most this.
+    #[serde(default)]
+    pub unbalanced_force_ratio: Option<f64>,
+}
+
+/// A scenario and where it came from (relative paths in it are relative to its folder).
+#[derive(Clone, Debug)]
+pub struct LoadedScenario {
+    /// The validated scenario.
+    pub scenario: Scenario,
+    /// The file it was read from.
+    pub path: PathBuf,
+}
+
+impl LoadedScenario {
+    /// The scenario's name (its `name`, else the file stem).
+    pub fn name(&self) -> String {
+        self.scenario.name.clone().unwrap_or_else(|| {
+            self.path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "scenario".into())
+        })
+    }
+}
+
+/// Reads, overrides and validates a scenario file.
+pub fn load(path: &Path, overrides: &[String]) -> Result<LoadedScenario, ScenarioError> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ScenarioError::new(&file, "", format!("cannot read the file: {e}")))?;
+    let scenario = parse(&text, &file, overrides)?;
+    Ok(LoadedScenario {
+        scenario,
+        path: path.to_path_buf(),
+    })
+}
+
+/// Parses and validates scenario text; `file` names it in messages.
+pub fn parse(text: &str, file: &str, overrides: &[String]) -> Result<Scenario, ScenarioError> {
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        ScenarioError::new(file, "", format!("not valid TOML: {e}"))
+    })?;
+    for o in overrides {
+        overrides::apply(&mut table, o)
+            .map_err(|(key, msg)| ScenarioError::new(file, &key, msg))?;
+    }
+    let de = toml::Value::Table(table);
+    let scenario: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let key = if key == "." { String::new() } else { key };
+        ScenarioError::new(
+            file,
+            &key,
+            e.into_inner().to_string().trim().replace('\n', " "),
+        )
+    })?;
+    validate::validate(&scenario).map_err(|(key, msg)| ScenarioError::new(file, &key, msg))?;
+    Ok(scenario)
+}

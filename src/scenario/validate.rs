@@ -1,0 +1,367 @@
+//! Checks every value of a parsed scenario against what is allowed, naming the key.
+
+use super::*;
+
+/// A failed check: `(key path, message)`.
+pub type Failure = (String, String);
+
+fn finite(key: &str, v: f64) -> Result<f64, Failure> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err((key.into(), format!("{v} is not a finite number")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<f64, Failure> {
+    finite(key, v)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err((key.into(), format!("{v} must be > 0")))
+    }
+}
+
+fn in_range(key: &str, v: f64, lo: f64, hi: f64, hi_open: bool) -> Result<f64, Failure> {
+    finite(key, v)?;
+    let ok = v >= lo && if hi_open { v < hi } else { v <= hi };
+    if ok {
+        Ok(v)
+    } else {
+        let close = if hi_open { ")" } else { "]" };
+        Err((
+            key.into(),
+            format!("{v} is outside the allowed range [{lo}, {hi}{close}"),
+        ))
+    }
+}
+
+fn vector(key: &str, v: [f64; 3]) -> Result<(), Failure> {
+    for (i, x) in v.iter().enumerate() {
+        finite(&format!("{key}[{i}]"), *x)?;
+    }
+    Ok(())
+}
+
+/// Validates a whole scenario.
+pub fn validate(s: &Scenario) -> Result<(), Failure> {
+    if s.version != VERSION {
+        return Err((
+            "version".into(),
+            format!(
+                "version {} is not supported; this build reads version {VERSION}",
+                s.version
+            ),
+        ));
+    }
+    if let Some(d) = s.bodies.density {
+        positive("bodies.density", d)?;
+    }
+    if !s.bodies.balls.is_empty() && s.bodies.density.is_none() {
+        return Err((
+            "bodies.density".into(),
+            "missing: balls need a density (kg/m^3)".into(),
+        ));
+    }
+    for (i, b) in s.bodies.balls.iter().enumerate() {
+        let k = format!("bodies.balls[{i}]");
+        vector(&format!("{k}.position"), b.position)?;
+        vector(&format!("{k}.velocity"), b.velocity)?;
+        positive(&format!("{k}.radius"), b.radius)?;
+    }
+    let mut names = std::collections::BTreeSet::new();
+    for (i, w) in s.bodies.walls.iter().enumerate() {
+        let k = format!("bodies.walls[{i}]");
+        vector(&format!("{k}.point"), w.point)?;
+        vector(&format!("{k}.normal"), w.normal)?;
+        vector(&format!("{k}.velocity"), w.velocity)?;
+        let n = glam::DVec3::from_array(w.normal).length();
+        if n == 0.0 {
+            return Err((format!("{k}.normal"), "must not be the zero vector".into()));
+        }
+        if !names.insert(w.name.clone()) {
+            return Err((
+                format!("{k}.name"),
+                format!("`{}` is used by two walls", w.name),
+            ));
+        }
+    }
+    match &s.contact.ball_ball {
+        Some(m) => model(m, "contact.ball_ball")?,
+        None => {
+            return Err((
+                "contact.ball_ball".into(),
+                "missing section: every scene needs a ball-ball contact model".into(),
+            ));
+        }
+    }
+    if let Some(m) = &s.contact.ball_wall {
+        model(m, "contact.ball_wall")?;
+    } else if !s.bodies.walls.is_empty() {
+        return Err((
+            "contact.ball_wall".into(),
+            "missing section: the scene has walls, so it needs a ball-wall contact model".into(),
+        ));
+    }
+    if let Some(v) = &s.contact.viscous {
+        in_range("contact.viscous.normal", v.normal, 0.0, 1.0, false)?;
+        in_range("contact.viscous.shear", v.shear, 0.0, 1.0, false)?;
+    }
+    motion(&s.motion)?;
+    if s.stages.is_empty() {
+        return Err((
+            "stage".into(),
+            "missing: a scenario needs at least one [[stage]]".into(),
+        ));
+    }
+    let mut stage_names = std::collections::BTreeSet::new();
+    for (i, st) in s.stages.iter().enumerate() {
+        let k = format!("stage[{i}]");
+        if !stage_names.insert(st.name.clone()) {
+            return Err((
+                format!("{k}.name"),
+                format!("`{}` names two stages", st.name),
+            ));
+        }
+        stage(st, &k, s)?;
+    }
+    Ok(())
+}
+
+fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
+    match (m.emod, m.kn) {
+        (Some(e), None) => {
+            positive(&format!("{k}.emod"), e)?;
+            let kr = m.kratio.ok_or_else(|| {
+                (
+                    format!("{k}.kratio"),
+                    "missing: `emod` needs `kratio` (kn/ks)".to_string(),
+                )
+            })?;
+            positive(&format!("{k}.kratio"), kr)?;
+            if m.ks.is_some() {
+                return Err((
+                    format!("{k}.ks"),
+                    "give `ks` only with `kn`, not with `emod`".into(),
+                ));
+            }
+        }
+        (None, Some(kn)) => {
+            positive(&format!("{k}.kn"), kn)?;
+            if let Some(ks) = m.ks {
+                finite(&format!("{k}.ks"), ks)?;
+                if ks < 0.0 {
+                    return Err((format!("{k}.ks"), format!("{ks} must be >= 0")));
+                }
+            }
+            if m.kratio.is_some() {
+                return Err((
+                    format!("{k}.kratio"),
+                    "give `kratio` only with `emod`".into(),
+                ));
+            }
+        }
+        (Some(_), Some(_)) => {
+            return Err((
+                format!("{k}.kn"),
+                "give either `emod` (with `kratio`) or `kn`, not both".into(),
+            ));
+        }
+        (None, None) => {
+            return Err((
+                format!("{k}.emod"),
+                "missing: give `emod` and `kratio`, or `kn`".into(),
+            ));
+        }
+    }
+    in_range(&format!("{k}.friction"), m.friction, 0.0, 1e6, false)?;
+    let is_csb = m.model == ModelKind::Csb;
+    let bonded = m.model != ModelKind::Linear;
+    if !is_csb {
+        for (name, v) in [
+            ("eps_y", m.eps_y),
+            ("eps_ysc", m.eps_ysc),
+            ("eps_ysc_factor", m.eps_ysc_factor),
+            ("rsc", m.rsc),
+        ] {
+            if v.is_some() {
+                return Err((
+                    format!("{k}.{name}"),
+                    format!("is a CSB parameter; the {:?} model has none", m.model),
+                ));
+            }
+        }
+    }
+    if !bonded {
+        for (name, v) in [
+            ("tensile_strength", m.tensile_strength),
+            ("shear_strength", m.shear_strength),
+        ] {
+            if v.is_some() {
+                return Err((
+                    format!("{k}.{name}"),
+                    "is a bond parameter; the linear model has no bond".into(),
+                ));
+            }
+        }
+        if m.strength_unit.is_some() {
+            return Err((
+                format!("{k}.strength_unit"),
+                "is a bond parameter; the linear model has no bond".into(),
+            ));
+        }
+    }
+    if bonded {
+        for (name, v) in [
+            ("tensile_strength", m.tensile_strength),
+            ("shear_strength", m.shear_strength),
+        ] {
+            let v = v.ok_or_else(|| {
+                (
+                    format!("{k}.{name}"),
+                    "missing: bonded models need both strengths (>= 0)".to_string(),
+                )
+            })?;
+            finite(&format!("{k}.{name}"), v)?;
+            if v < 0.0 {
+                return Err((format!("{k}.{name}"), format!("{v} must be >= 0")));
+            }
+        }
+    }
+    if is_csb {
+        match (m.eps_y, m.eps_ysc, m.eps_ysc_factor) {
+            (Some(e), None, None) => {
+                in_range(&format!("{k}.eps_y"), e, 0.0, 1.0, false)?;
+            }
+            (None, Some(e), Some(f)) => {
+                positive(&format!("{k}.eps_ysc"), e)?;
+                positive(&format!("{k}.eps_ysc_factor"), f)?;
+                in_range(
+                    &format!("{k}.eps_ysc x eps_ysc_factor"),
+                    e * f,
+                    0.0,
+                    1.0,
+                    false,
+                )?;
+            }
+            (None, Some(_), None) => {
+                return Err((
+                    format!("{k}.eps_ysc_factor"),
+                    "missing: `eps_ysc` is mapped to eps_y = eps_ysc x eps_ysc_factor (spec Section 8); state the factor".into(),
+                ));
+            }
+            (None, None, _) => {
+                return Err((
+                    format!("{k}.eps_y"),
+                    "missing: CSB needs `eps_y`, or `eps_ysc` with `eps_ysc_factor`".into(),
+                ));
+            }
+            _ => {
+                return Err((
+                    format!("{k}.eps_y"),
+                    "give either `eps_y` or `eps_ysc` with `eps_ysc_factor`, not both".into(),
+                ));
+            }
+        }
+        let rsc = m.rsc.ok_or_else(|| {
+            (
+                format!("{k}.rsc"),
+                "missing: CSB needs `rsc` in [0, 1]".to_string(),
+            )
+        })?;
+        in_range(&format!("{k}.rsc"), rsc, 0.0, 1.0, false)?;
+    }
+    Ok(())
+}
+
+fn motion(m: &Motion) -> Result<(), Failure> {
+    in_range("motion.local_damping", m.local_damping, 0.0, 1.0, true)?;
+    in_range("motion.safety", m.safety, 1e-6, 1.0, false)?;
+    vector("motion.gravity", m.gravity)?;
+    positive("motion.skin", m.skin)?;
+    if m.measure_every == 0 {
+        return Err(("motion.measure_every".into(), "must be >= 1".into()));
+    }
+    match &m.time_step {
+        TimeStepEntry::Fixed(dt) => {
+            positive("motion.time_step", *dt)?;
+        }
+        TimeStepEntry::Keyword(k) if k == "auto" => {}
+        TimeStepEntry::Keyword(k) => {
+            return Err((
+                "motion.time_step".into(),
+                format!("`{k}`: allowed are \"auto\" or a step in seconds > 0"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
+    let nballs = s.bodies.balls.len() as u32;
+    for (i, a) in st.ball_velocity.iter().enumerate() {
+        let kk = format!("{k}.ball_velocity[{i}]");
+        vector(&format!("{kk}.velocity"), a.velocity)?;
+        if a.ball >= nballs {
+            return Err((
+                format!("{kk}.ball"),
+                format!("no ball {}: the scene lists {nballs} balls", a.ball),
+            ));
+        }
+    }
+    for (i, a) in st.wall_velocity.iter().enumerate() {
+        vector(&format!("{k}.wall_velocity[{i}].velocity"), a.velocity)?;
+    }
+    if let Some(c) = &st.contact {
+        if let Some(m) = &c.ball_ball {
+            model(m, &format!("{k}.contact.ball_ball"))?;
+        }
+        if let Some(m) = &c.ball_wall {
+            model(m, &format!("{k}.contact.ball_wall"))?;
+        }
+    }
+    if let Some(d) = st.local_damping {
+        in_range(&format!("{k}.local_damping"), d, 0.0, 1.0, true)?;
+    }
+    for (i, r) in st.record.iter().enumerate() {
+        if r.every == 0 {
+            return Err((format!("{k}.record[{i}].every"), "must be >= 1".into()));
+        }
+    }
+    if let Some(u) = &st.until {
+        let set = [
+            u.steps.is_some(),
+            u.time.is_some(),
+            u.overlap_above.is_some(),
+            u.overlap_below.is_some(),
+            u.unbalanced_force_ratio.is_some(),
+        ]
+        .iter()
+        .filter(|x| **x)
+        .count();
+        if set != 1 {
+            return Err((
+                format!("{k}.until"),
+                format!(
+                    "give exactly one condition (steps, time, overlap_above, overlap_below, unbalanced_force_ratio); found {set}"
+                ),
+            ));
+        }
+        if let Some(t) = u.time {
+            positive(&format!("{k}.until.time"), t)?;
+        }
+        if let Some(x) = u.overlap_above {
+            finite(&format!("{k}.until.overlap_above"), x)?;
+        }
+        if let Some(x) = u.overlap_below {
+            finite(&format!("{k}.until.overlap_below"), x)?;
+        }
+        if let Some(x) = u.unbalanced_force_ratio {
+            positive(&format!("{k}.until.unbalanced_force_ratio"), x)?;
+        }
+    }
+    if st.max_steps == Some(0) {
+        return Err((format!("{k}.max_steps"), "must be >= 1".into()));
+    }
+    Ok(())
+}

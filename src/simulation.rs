@@ -1,0 +1,303 @@
+//! The simulation: a bevy `World`, one schedule whose step is a chain of system sets, and
+//! the plugin trait through which every stage of the algorithm is added.
+//!
+//! Reading [`StepSystems`] tells the algorithm, like YADE's engine list. A test builds a
+//! [`Simulation`], adds the plugins its scene needs, spawns bodies, steps it and reads
+//! components; no CLI or files are involved.
+
+use bevy_ecs::prelude::*;
+use bevy_ecs::schedule::{ScheduleBuildSettings, ScheduleLabel};
+use glam::DVec3;
+
+use crate::components::*;
+use crate::resources::*;
+
+/// The stages of one time step, run in this order.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StepSystems {
+    /// Zero ball forces and torques and wall forces.
+    ResetForces,
+    /// Keep the contact list current (Verlet list rebuilds, new and lost contacts).
+    BroadPhase,
+    /// Contact geometry and contact laws.
+    ContactForces,
+    /// Gather contact forces onto balls and walls.
+    Accumulate,
+    /// Wall motion rules and servos (they read the accumulated wall forces).
+    Loading,
+    /// Newton's law with damping; walls move; the clock advances.
+    Integrate,
+    /// Measurements of the new state.
+    Statistics,
+    /// Writers that record measurements.
+    Output,
+}
+
+impl StepSystems {
+    /// Every set, in step order.
+    pub const ORDER: [StepSystems; 8] = [
+        StepSystems::ResetForces,
+        StepSystems::BroadPhase,
+        StepSystems::ContactForces,
+        StepSystems::Accumulate,
+        StepSystems::Loading,
+        StepSystems::Integrate,
+        StepSystems::Statistics,
+        StepSystems::Output,
+    ];
+}
+
+/// Label of the one step schedule.
+#[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Step;
+
+/// A part of the simulation added as a unit: resources plus systems in the step sets.
+pub trait Plugin {
+    /// Inserts resources and adds systems.
+    fn build(&self, sim: &mut Simulation);
+    /// A name for messages.
+    fn name(&self) -> &'static str;
+}
+
+/// What a ball is made of when spawned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BallSpec {
+    /// Centre, m.
+    pub position: DVec3,
+    /// Radius, m.
+    pub radius: f64,
+    /// Density, kg/m^3.
+    pub density: f64,
+    /// Initial velocity, m/s.
+    pub velocity: DVec3,
+    /// Free or prescribed motion.
+    pub motion: BallMotion,
+}
+
+/// What a wall is when spawned.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WallSpec {
+    /// Name used by scenarios.
+    pub name: String,
+    /// Plane.
+    pub plane: WallPlane,
+    /// Velocity.
+    pub velocity: DVec3,
+}
+
+/// The simulated world and its step schedule.
+pub struct Simulation {
+    /// All entities and resources.
+    pub world: World,
+    schedule: Schedule,
+    plugins: Vec<&'static str>,
+    next_wall_id: u32,
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Simulation {
+    /// An empty world with the core resources and the chained step sets, no systems yet.
+    pub fn new() -> Self {
+        let mut world = World::new();
+        world.init_resource::<SimClock>();
+        world.init_resource::<TimeStep>();
+        world.init_resource::<Gravity>();
+        world.init_resource::<LocalDamping>();
+        world.init_resource::<ModelFeatures>();
+        world.init_resource::<Health>();
+        world.insert_resource(crate::rng::SimRng::seeded(0));
+        let mut schedule = Schedule::new(Step);
+        schedule.set_build_settings(ScheduleBuildSettings {
+            auto_insert_apply_deferred: true,
+            ..Default::default()
+        });
+        schedule.configure_sets(
+            (
+                StepSystems::ResetForces,
+                StepSystems::BroadPhase,
+                StepSystems::ContactForces,
+                StepSystems::Accumulate,
+                StepSystems::Loading,
+                StepSystems::Integrate,
+                StepSystems::Statistics,
+                StepSystems::Output,
+            )
+                .chain(),
+        );
+        Self {
+            world,
+            schedule,
+            plugins: Vec::new(),
+            next_wall_id: 0,
+        }
+    }
+
+    /// Adds a plugin (once: a second add of the same plugin name is ignored).
+    pub fn add_plugin(&mut self, plugin: impl Plugin) -> &mut Self {
+        if !self.plugins.contains(&plugin.name()) {
+            self.plugins.push(plugin.name());
+            plugin.build(self);
+        }
+        self
+    }
+
+    /// Names of the plugins added, in order.
+    pub fn plugins(&self) -> &[&'static str] {
+        &self.plugins
+    }
+
+    /// Whether a plugin of that name was added.
+    pub fn has_plugin(&self, name: &str) -> bool {
+        self.plugins.contains(&name)
+    }
+
+    /// Adds systems to one of the step sets.
+    pub fn add_systems<M>(
+        &mut self,
+        set: StepSystems,
+        systems: impl bevy_ecs::schedule::IntoScheduleConfigs<bevy_ecs::system::ScheduleSystem, M>,
+    ) -> &mut Self {
+        self.schedule.add_systems(systems.in_set(set));
+        self
+    }
+
+    /// Spawns balls in the given order: the i-th gets [`BallId`] = previous count + i and
+    /// the next table row. Spawn in spatial order for speed.
+    pub fn spawn_balls(&mut self, balls: impl IntoIterator<Item = BallSpec>) {
+        let first = self.ball_count() as u32;
+        let bundles: Vec<_> = balls
+            .into_iter()
+            .enumerate()
+            .map(|(i, b)| ball_bundle(first + i as u32, b))
+            .collect();
+        self.world.spawn_batch(bundles);
+    }
+
+    /// Spawns one wall and returns its id.
+    pub fn spawn_wall(&mut self, wall: WallSpec) -> WallId {
+        let id = WallId(self.next_wall_id);
+        self.next_wall_id += 1;
+        self.world.spawn((
+            Wall,
+            id,
+            WallName(wall.name),
+            wall.plane,
+            WallVelocity(wall.velocity),
+            WallForce::default(),
+        ));
+        id
+    }
+
+    /// The next wall id (for restoring saved walls with their ids).
+    pub fn reserve_wall_ids(&mut self, next: u32) {
+        self.next_wall_id = self.next_wall_id.max(next);
+    }
+
+    /// Number of balls.
+    pub fn ball_count(&mut self) -> usize {
+        self.world
+            .query_filtered::<(), With<Ball>>()
+            .iter(&self.world)
+            .count()
+    }
+
+    /// Number of contact entities (touching or within the neighbour skin).
+    pub fn contact_count(&mut self) -> usize {
+        self.world
+            .query_filtered::<(), With<Contact>>()
+            .iter(&self.world)
+            .count()
+    }
+
+    /// Finds a wall entity by name.
+    pub fn wall_by_name(&mut self, name: &str) -> Option<Entity> {
+        self.world
+            .query_filtered::<(Entity, &WallName), With<Wall>>()
+            .iter(&self.world)
+            .find(|(_, n)| n.0 == name)
+            .map(|(e, _)| e)
+    }
+
+    /// Runs one step; a failure reported by a system (instability, bad time step) stops it.
+    pub fn step(&mut self) -> Result<(), Diagnosis> {
+        self.schedule.run(&mut self.world);
+        match self.world.resource::<Health>().failure.clone() {
+            Some(d) => Err(d),
+            None => Ok(()),
+        }
+    }
+
+    /// Runs `n` steps.
+    pub fn step_n(&mut self, n: u64) -> Result<(), Diagnosis> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// Steps until `done` holds (checked after each step) or `max_steps` are taken; returns
+    /// the number of steps taken.
+    pub fn run_until(
+        &mut self,
+        max_steps: u64,
+        mut done: impl FnMut(&mut World) -> bool,
+    ) -> Result<u64, Diagnosis> {
+        for i in 0..max_steps {
+            self.step()?;
+            if done(&mut self.world) {
+                return Ok(i + 1);
+            }
+        }
+        Ok(max_steps)
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.world.resource::<SimClock>().time
+    }
+
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.world.resource::<SimClock>().step
+    }
+
+    /// Builds the schedule now, so that errors in system ordering show before stepping.
+    pub fn initialize(&mut self) -> Result<(), String> {
+        self.schedule
+            .initialize(&mut self.world)
+            .map(|_| ())
+            .map_err(|e| format!("{e:?}"))
+    }
+}
+
+/// The table components every ball has.
+pub type BallBundle = (
+    (Ball, BallId, Position, Velocity),
+    (AngularVelocity, Force, Torque),
+    (Radius, Mass, MomentOfInertia, BallMotion, ReferencePosition),
+);
+
+/// The components of one ball.
+pub fn ball_bundle(id: u32, b: BallSpec) -> BallBundle {
+    let mass = b.density * 4.0 / 3.0 * std::f64::consts::PI * b.radius.powi(3);
+    (
+        (Ball, BallId(id), Position(b.position), Velocity(b.velocity)),
+        (
+            AngularVelocity::default(),
+            Force::default(),
+            Torque::default(),
+        ),
+        (
+            Radius(b.radius),
+            Mass(mass),
+            MomentOfInertia(0.4 * mass * b.radius * b.radius),
+            b.motion,
+            ReferencePosition(b.position),
+        ),
+    )
+}

@@ -1,0 +1,99 @@
+//! Force accumulation: each ball gathers the forces of its contacts in a fixed order
+//! (the adjacency built at the last rebuild), in parallel over balls and without atomics,
+//! so the sums are the same bits on any number of threads. Walls sum their contacts too.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+use super::broadphase::ContactAdjacency;
+use crate::components::*;
+use crate::parallel::CHUNK;
+use crate::resources::ModelFeatures;
+use crate::table::single_chunk;
+
+/// Zeroes ball forces and torques and wall forces (set `ResetForces`).
+pub fn reset_forces(
+    mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
+    mut walls: Query<&mut WallForce, With<Wall>>,
+    features: Res<ModelFeatures>,
+) {
+    if let Ok(chunks) = balls.contiguous_iter_mut()
+        && let Some((mut f, mut t)) = single_chunk(chunks, "balls")
+    {
+        f.bypass_change_detection().fill(Force::default());
+        if features.rotation {
+            t.bypass_change_detection().fill(Torque::default());
+        }
+    }
+    for mut w in walls.iter_mut() {
+        w.0 = DVec3::ZERO;
+    }
+}
+
+/// Adds contact forces (and moments, with rotation) onto balls and walls (set `Accumulate`).
+pub fn accumulate_forces(
+    mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
+    contacts: Query<(&ContactForce, &ContactMoments), With<Contact>>,
+    mut walls: Query<(&WallId, &mut WallForce), With<Wall>>,
+    adjacency: Res<ContactAdjacency>,
+    features: Res<ModelFeatures>,
+) {
+    let Ok(contact_chunks) = contacts.contiguous_iter() else {
+        return;
+    };
+    let Some((cforce, cmoment)) = single_chunk(contact_chunks, "contacts") else {
+        return;
+    };
+    let Ok(ball_chunks) = balls.contiguous_iter_mut() else {
+        return;
+    };
+    let Some((mut force, mut torque)) = single_chunk(ball_chunks, "balls") else {
+        return;
+    };
+    let force = force.bypass_change_detection();
+    let torque = torque.bypass_change_detection();
+    let adj = &*adjacency;
+    if adj.offsets.len() != force.len() + 1 {
+        return; // no rebuild yet: no contacts
+    }
+    let rotation = features.rotation;
+    (force.par_chunks_mut(CHUNK), torque.par_chunks_mut(CHUNK))
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(c, (fchunk, tchunk))| {
+            let base = c * CHUNK;
+            for k in 0..fchunk.len() {
+                let i = base + k;
+                let mut f = DVec3::ZERO;
+                let mut t = DVec3::ZERO;
+                for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
+                    let row = (entry >> 1) as usize;
+                    if entry & 1 == 0 {
+                        f -= cforce[row].0;
+                        if rotation {
+                            t += cmoment[row].on_a;
+                        }
+                    } else {
+                        f += cforce[row].0;
+                        if rotation {
+                            t += cmoment[row].on_b;
+                        }
+                    }
+                }
+                fchunk[k].0 += f;
+                if rotation {
+                    tchunk[k].0 += t;
+                }
+            }
+        });
+    for (id, mut wf) in walls.iter_mut() {
+        if let Some(rows) = adj.wall_contacts.get(id.0 as usize) {
+            let mut sum = DVec3::ZERO;
+            for &r in rows {
+                sum += cforce[r as usize].0;
+            }
+            wf.0 += sum;
+        }
+    }
+}

@@ -1,0 +1,582 @@
+//! Broadphase: a cell grid builds a Verlet neighbour list (pairs closer than the sum of radii
+//! plus a skin); it is rebuilt only when some ball or wall has moved far enough to matter.
+//!
+//! The contact table holds every listed pair, sorted by `(a, b)` ball rows. At a rebuild the
+//! new pair list is merged with the old table so that contacts keep their history (shear
+//! force, CSB plastic overlap, bond); a bonded contact is kept even beyond the skin. Contact
+//! entities are a pool of rows: the table is rewritten in sorted order, grown with one
+//! batch spawn or shrunk from its end, never reshuffled, so memory order stays spatial.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::components::*;
+use crate::parallel::{CHUNK, max_by_index};
+use crate::resources::{Health, SimClock, TimeStep, TimeStepRule};
+use crate::simulation::{Plugin, Simulation, StepSystems};
+use crate::systems::contact::model::ContactModels;
+use crate::systems::contact::stiffness::PairSize;
+use crate::table::single_chunk;
+
+/// Neighbour-list settings.
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct NeighborSettings {
+    /// Extra distance beyond touching within which pairs are listed, m.
+    pub skin: f64,
+}
+
+/// The neighbour list's bookkeeping between rebuilds.
+#[derive(Resource, Default, Debug)]
+pub struct NeighborList {
+    /// Ball centres at the last rebuild, by row.
+    pub reference: Vec<DVec3>,
+    /// Wall points at the last rebuild, by wall id.
+    pub wall_reference: Vec<Option<DVec3>>,
+    /// Contact entities in table-row order.
+    pub entities: Vec<Entity>,
+    /// Set by anyone who changed what the list depends on (walls removed, models changed).
+    pub rebuild_requested: bool,
+    /// Number of rebuilds so far.
+    pub rebuilds: u64,
+}
+
+/// For each ball, the contacts it takes part in (CSR), and for each wall its contacts.
+///
+/// Accumulation walks this in a fixed order, so forces add up identically on any number of
+/// threads.
+#[derive(Resource, Default, Debug, Clone)]
+pub struct ContactAdjacency {
+    /// `offsets[i]..offsets[i+1]` indexes `entries` for ball row `i`.
+    pub offsets: Vec<u32>,
+    /// `contact row << 1 | side` (side 0: the ball is body 1, 1: body 2).
+    pub entries: Vec<u32>,
+    /// For each wall id, the rows of its contacts.
+    pub wall_contacts: Vec<Vec<u32>>,
+}
+
+/// Adds the neighbour list, the rebuild, and time-step evaluation.
+pub struct BroadPhasePlugin {
+    /// Skin distance, m.
+    pub skin: f64,
+}
+
+impl Plugin for BroadPhasePlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.world
+            .insert_resource(NeighborSettings { skin: self.skin });
+        sim.world.init_resource::<NeighborList>();
+        sim.world.init_resource::<ContactAdjacency>();
+        sim.add_systems(
+            StepSystems::BroadPhase,
+            (check_displacements, rebuild_contacts.run_if(rebuild_due)).chain(),
+        );
+    }
+    fn name(&self) -> &'static str {
+        "broadphase"
+    }
+}
+
+fn rebuild_due(list: Res<NeighborList>) -> bool {
+    list.rebuild_requested
+}
+
+/// Asks for a rebuild when a ball or wall moved far enough that a pair might have entered
+/// the skin unseen, or when balls were added.
+pub fn check_displacements(
+    balls: Query<&Position, With<Ball>>,
+    walls: Query<(&WallId, &WallPlane), With<Wall>>,
+    settings: Res<NeighborSettings>,
+    mut list: ResMut<NeighborList>,
+) {
+    if list.rebuild_requested {
+        return;
+    }
+    let Ok(chunks) = balls.contiguous_iter() else {
+        return;
+    };
+    let position = single_chunk(chunks, "balls").unwrap_or(&[]);
+    if position.len() != list.reference.len() {
+        list.rebuild_requested = true;
+        return;
+    }
+    let reference = &list.reference;
+    let ball_move = max_by_index(position.len(), |i| {
+        (position[i].0 - reference[i]).length_squared()
+    })
+    .sqrt();
+    let mut wall_move = 0.0_f64;
+    for (id, plane) in walls.iter() {
+        match list.wall_reference.get(id.0 as usize).copied().flatten() {
+            Some(p0) => wall_move = wall_move.max((plane.point - p0).dot(plane.normal).abs()),
+            None => {
+                list.rebuild_requested = true;
+                return;
+            }
+        }
+    }
+    let skin = settings.skin;
+    if 2.0 * ball_move >= skin || ball_move + wall_move >= skin {
+        list.rebuild_requested = true;
+    }
+}
+
+/// Asks for a rebuild at the next step (after walls are removed or models change).
+pub fn request_rebuild(world: &mut World) {
+    if let Some(mut list) = world.get_resource_mut::<NeighborList>() {
+        list.rebuild_requested = true;
+    }
+}
+
+struct BallSnapshot {
+    position: Vec<DVec3>,
+    radius: Vec<f64>,
+    mass: Vec<f64>,
+    inertia: Vec<f64>,
+    free: Vec<bool>,
+}
+
+fn snapshot_balls(world: &mut World) -> BallSnapshot {
+    let mut q = world
+        .query_filtered::<(&Position, &Radius, &Mass, &MomentOfInertia, &BallMotion), With<Ball>>();
+    let mut s = BallSnapshot {
+        position: Vec::new(),
+        radius: Vec::new(),
+        mass: Vec::new(),
+        inertia: Vec::new(),
+        free: Vec::new(),
+    };
+    if let Ok(chunks) = q.contiguous_iter(world)
+        && let Some((p, r, m, i, motion)) = single_chunk(chunks, "balls")
+    {
+        s.position = p.iter().map(|x| x.0).collect();
+        s.radius = r.iter().map(|x| x.0).collect();
+        s.mass = m.iter().map(|x| x.0).collect();
+        s.inertia = i.iter().map(|x| x.0).collect();
+        s.free = motion.iter().map(|x| *x == BallMotion::Free).collect();
+    }
+    s
+}
+
+/// Rebuilds the neighbour list and the contact table, keeping contact history.
+pub fn rebuild_contacts(world: &mut World) {
+    let skin = world.resource::<NeighborSettings>().skin;
+    let models = *world.resource::<ContactModels>();
+    let balls = snapshot_balls(world);
+    let mut walls: Vec<(u32, WallPlane)> = world
+        .query_filtered::<(&WallId, &WallPlane), With<Wall>>()
+        .iter(world)
+        .map(|(id, p)| (id.0, *p))
+        .collect();
+    walls.sort_by_key(|w| w.0);
+
+    let pairs = find_pairs(&balls.position, &balls.radius, &walls, skin);
+
+    // old table, in row order
+    let mut q = world.query_filtered::<(&ContactEnds, &ContactState, &ShearForce), With<Contact>>();
+    let (old_ends, old_state, old_shear): (Vec<ContactEnds>, Vec<ContactState>, Vec<ShearForce>) =
+        match q
+            .contiguous_iter(world)
+            .ok()
+            .and_then(|c| single_chunk(c, "contacts"))
+        {
+            Some((e, s, f)) => (e.to_vec(), s.to_vec(), f.to_vec()),
+            None => (Vec::new(), Vec::new(), Vec::new()),
+        };
+    let wall_exists = |id: u32| walls.iter().any(|w| w.0 == id);
+
+    // merge: new pairs take old state where the pair existed; old bonded pairs are kept
+    let mut ends = Vec::with_capacity(pairs.len());
+    let mut state = Vec::with_capacity(pairs.len());
+    let mut shear = Vec::with_capacity(pairs.len());
+    let (mut i, mut j) = (0, 0);
+    while i < pairs.len() || j < old_ends.len() {
+        let take_old_only = j < old_ends.len() && (i >= pairs.len() || old_ends[j] < pairs[i]);
+        if take_old_only {
+            let keep = old_state[j].has(flags::BONDED)
+                && (!old_ends[j].is_wall() || wall_exists(old_ends[j].wall()))
+                && (old_ends[j].a as usize) < balls.position.len()
+                && (old_ends[j].is_wall() || (old_ends[j].b as usize) < balls.position.len());
+            if keep {
+                ends.push(old_ends[j]);
+                state.push(old_state[j]);
+                shear.push(old_shear[j]);
+            }
+            j += 1;
+        } else if j < old_ends.len() && old_ends[j] == pairs[i] {
+            ends.push(pairs[i]);
+            state.push(old_state[j]);
+            shear.push(old_shear[j]);
+            i += 1;
+            j += 1;
+        } else {
+            let e = pairs[i];
+            ends.push(e);
+            state.push(new_contact_state(&models, &balls, e));
+            shear.push(ShearForce::default());
+            i += 1;
+        }
+    }
+
+    write_contact_table(world, &ends, &state, &shear);
+
+    // adjacency
+    let n = balls.position.len();
+    let adjacency = build_adjacency(n, &ends, &walls);
+
+    // time step
+    let clock = *world.resource::<SimClock>();
+    let rotation = world.resource::<crate::resources::ModelFeatures>().rotation;
+    let critical = critical_time_step(&balls, &adjacency, &state, &models, rotation);
+    let mut ts = *world.resource::<TimeStep>();
+    ts.critical = critical;
+    match ts.rule {
+        TimeStepRule::Auto { safety } => {
+            if critical.is_finite() {
+                ts.dt = safety * critical;
+            }
+        }
+        TimeStepRule::Fixed(dt) => {
+            ts.dt = dt;
+            if dt > critical {
+                world.resource_mut::<Health>().fail(
+                    clock.step,
+                    format!(
+                        "the fixed time step {dt:.6e} s is above the critical step {critical:.6e} s"
+                    ),
+                    format!("use time_step <= {:.6e} s or \"auto\"", 0.8 * critical),
+                );
+            }
+        }
+    }
+    *world.resource_mut::<TimeStep>() = ts;
+    world.insert_resource(adjacency);
+
+    let mut list = world.resource_mut::<NeighborList>();
+    list.reference = balls.position;
+    list.wall_reference.clear();
+    for (id, plane) in &walls {
+        let k = *id as usize;
+        if list.wall_reference.len() <= k {
+            list.wall_reference.resize(k + 1, None);
+        }
+        list.wall_reference[k] = Some(plane.point);
+    }
+    list.rebuild_requested = false;
+    list.rebuilds += 1;
+}
+
+/// The state of a contact made now: stiffness from its group's model, no bond.
+pub fn new_contact_state(
+    models: &ContactModels,
+    balls_radius: &impl RadiusLookup,
+    e: ContactEnds,
+) -> ContactState {
+    let (group, size) = if e.is_wall() {
+        (
+            ContactGroup::BallWall,
+            PairSize::wall(balls_radius.radius(e.a)),
+        )
+    } else {
+        (
+            ContactGroup::BallBall,
+            PairSize::balls(balls_radius.radius(e.a), balls_radius.radius(e.b)),
+        )
+    };
+    let (kn, ks) = models.get(group).stiffness().stiffness(size);
+    ContactState {
+        kn,
+        ks,
+        group,
+        ..Default::default()
+    }
+}
+
+/// Radius by ball row, for code that makes contacts.
+pub trait RadiusLookup {
+    /// Radius of the ball in row `row`.
+    fn radius(&self, row: u32) -> f64;
+}
+
+impl RadiusLookup for BallSnapshot {
+    fn radius(&self, row: u32) -> f64 {
+        self.radius[row as usize]
+    }
+}
+
+impl RadiusLookup for [Radius] {
+    fn radius(&self, row: u32) -> f64 {
+        self[row as usize].0
+    }
+}
+
+/// All pairs closer than `R1 + R2 + skin` (and ball-wall pairs closer than `R + skin`),
+/// sorted by `(a, b)`.
+pub fn find_pairs(
+    position: &[DVec3],
+    radius: &[f64],
+    walls: &[(u32, WallPlane)],
+    skin: f64,
+) -> Vec<ContactEnds> {
+    let n = position.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let grid = CellGrid::new(position, radius, skin);
+    let per_chunk: Vec<Vec<ContactEnds>> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let mut out = Vec::new();
+            let mut row: Vec<u32> = Vec::new();
+            for a in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                row.clear();
+                let (xa, ra) = (position[a], radius[a]);
+                grid.for_each_near(xa, |b| {
+                    if b as usize > a {
+                        let reach = ra + radius[b as usize] + skin;
+                        if (position[b as usize] - xa).length_squared() < reach * reach {
+                            row.push(b);
+                        }
+                    }
+                });
+                row.sort_unstable();
+                out.extend(row.iter().map(|&b| ContactEnds { a: a as u32, b }));
+                for (id, plane) in walls {
+                    if (xa - plane.point).dot(plane.normal) < ra + skin {
+                        out.push(ContactEnds {
+                            a: a as u32,
+                            b: WALL_BIT | id,
+                        });
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    per_chunk.concat()
+}
+
+/// Uniform cell grid over the balls' bounding box, cell edge >= the largest reach.
+struct CellGrid {
+    origin: DVec3,
+    inv_cell: f64,
+    dims: [i64; 3],
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl CellGrid {
+    fn new(position: &[DVec3], radius: &[f64], skin: f64) -> Self {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        let mut rmax = 0.0_f64;
+        for (p, r) in position.iter().zip(radius) {
+            lo = lo.min(*p);
+            hi = hi.max(*p);
+            rmax = rmax.max(*r);
+        }
+        let mut cell = (2.0 * rmax + skin).max(1e-300);
+        let extent = (hi - lo).max(DVec3::splat(cell));
+        // keep the grid at most a few cells per ball (a ball far away must not blow memory up)
+        let max_cells = (8 * position.len()).max(64) as f64;
+        while (extent.x / cell + 1.0) * (extent.y / cell + 1.0) * (extent.z / cell + 1.0)
+            > max_cells
+        {
+            cell *= 1.5;
+        }
+        let dims = [
+            (extent.x / cell) as i64 + 1,
+            (extent.y / cell) as i64 + 1,
+            (extent.z / cell) as i64 + 1,
+        ];
+        let inv_cell = 1.0 / cell;
+        let ncell = (dims[0] * dims[1] * dims[2]) as usize;
+        let cell_of = |p: DVec3| -> usize {
+            let c = ((p - lo) * inv_cell).floor();
+            let ix = (c.x as i64).clamp(0, dims[0] - 1);
+            let iy = (c.y as i64).clamp(0, dims[1] - 1);
+            let iz = (c.z as i64).clamp(0, dims[2] - 1);
+            ((iz * dims[1] + iy) * dims[0] + ix) as usize
+        };
+        let cells: Vec<usize> = position.iter().map(|p| cell_of(*p)).collect();
+        let mut start = vec![0u32; ncell + 1];
+        for &c in &cells {
+            start[c + 1] += 1;
+        }
+        for k in 0..ncell {
+            start[k + 1] += start[k];
+        }
+        let mut fill = start.clone();
+        let mut items = vec![0u32; position.len()];
+        for (i, &c) in cells.iter().enumerate() {
+            items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        Self {
+            origin: lo,
+            inv_cell,
+            dims,
+            start,
+            items,
+        }
+    }
+
+    #[inline]
+    fn for_each_near(&self, p: DVec3, mut f: impl FnMut(u32)) {
+        let c = ((p - self.origin) * self.inv_cell).floor();
+        let (cx, cy, cz) = (
+            (c.x as i64).clamp(0, self.dims[0] - 1),
+            (c.y as i64).clamp(0, self.dims[1] - 1),
+            (c.z as i64).clamp(0, self.dims[2] - 1),
+        );
+        for z in (cz - 1).max(0)..=(cz + 1).min(self.dims[2] - 1) {
+            for y in (cy - 1).max(0)..=(cy + 1).min(self.dims[1] - 1) {
+                let base = (z * self.dims[1] + y) * self.dims[0];
+                let x0 = (base + (cx - 1).max(0)) as usize;
+                let x1 = (base + (cx + 1).min(self.dims[0] - 1)) as usize;
+                for &i in &self.items[self.start[x0] as usize..self.start[x1 + 1] as usize] {
+                    f(i);
+                }
+            }
+        }
+    }
+}
+
+/// Rewrites the contact table in the given order, growing or shrinking the entity pool.
+pub fn write_contact_table(
+    world: &mut World,
+    ends: &[ContactEnds],
+    state: &[ContactState],
+    shear: &[ShearForce],
+) {
+    let mut entities = std::mem::take(&mut world.resource_mut::<NeighborList>().entities);
+    let have = entities.len();
+    let want = ends.len();
+    if want > have {
+        let spawned: Vec<Entity> = world
+            .spawn_batch((have..want).map(|_| {
+                (
+                    Contact,
+                    ContactEnds::default(),
+                    ContactState::default(),
+                    ShearForce::default(),
+                    ContactForce::default(),
+                    ContactMoments::default(),
+                )
+            }))
+            .collect();
+        entities.extend(spawned);
+    } else {
+        while entities.len() > want {
+            if let Some(e) = entities.pop() {
+                world.despawn(e);
+            }
+        }
+    }
+    let mut q = world.query_filtered::<(
+        Entity,
+        &mut ContactEnds,
+        &mut ContactState,
+        &mut ShearForce,
+        &mut ContactForce,
+        &mut ContactMoments,
+    ), With<Contact>>();
+    if let Some((ids, mut e, mut s, mut f, mut cf, mut cm)) = q
+        .contiguous_iter_mut(world)
+        .ok()
+        .and_then(|c| single_chunk(c, "contacts"))
+    {
+        assert_eq!(
+            ids,
+            &entities[..],
+            "contact table rows out of step with the pool"
+        );
+        e.bypass_change_detection().copy_from_slice(ends);
+        s.bypass_change_detection().copy_from_slice(state);
+        f.bypass_change_detection().copy_from_slice(shear);
+        cf.bypass_change_detection().fill(ContactForce::default());
+        cm.bypass_change_detection().fill(ContactMoments::default());
+    }
+    world.resource_mut::<NeighborList>().entities = entities;
+}
+
+/// Builds the per-ball and per-wall contact lists.
+pub fn build_adjacency(
+    n: usize,
+    ends: &[ContactEnds],
+    walls: &[(u32, WallPlane)],
+) -> ContactAdjacency {
+    let mut offsets = vec![0u32; n + 1];
+    for e in ends {
+        offsets[e.a as usize + 1] += 1;
+        if !e.is_wall() {
+            offsets[e.b as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        offsets[i + 1] += offsets[i];
+    }
+    let mut fill = offsets.clone();
+    let mut entries = vec![0u32; offsets[n] as usize];
+    let max_wall = walls.iter().map(|w| w.0 as usize + 1).max().unwrap_or(0);
+    let mut wall_contacts = vec![Vec::new(); max_wall];
+    for (row, e) in ends.iter().enumerate() {
+        let r = row as u32;
+        entries[fill[e.a as usize] as usize] = r << 1;
+        fill[e.a as usize] += 1;
+        if e.is_wall() {
+            if let Some(list) = wall_contacts.get_mut(e.wall() as usize) {
+                list.push(r);
+            }
+        } else {
+            entries[fill[e.b as usize] as usize] = (r << 1) | 1;
+            fill[e.b as usize] += 1;
+        }
+    }
+    ContactAdjacency {
+        offsets,
+        entries,
+        wall_contacts,
+    }
+}
+
+/// `min sqrt(m / k)` over free balls, `k` the summed normal stiffness of the ball's listed
+/// contacts (and `sqrt(I / k_rot)` with rotation); a ball without contacts counts one
+/// contact with its twin, so the step is finite before the first collision.
+fn critical_time_step(
+    balls: &BallSnapshot,
+    adj: &ContactAdjacency,
+    state: &[ContactState],
+    models: &ContactModels,
+    rotation: bool,
+) -> f64 {
+    let n = balls.position.len();
+    let mut best = f64::INFINITY;
+    for i in 0..n {
+        if !balls.free[i] {
+            continue;
+        }
+        let r = balls.radius[i];
+        let (mut k, mut kr) = (0.0, 0.0);
+        for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
+            let s = &state[(entry >> 1) as usize];
+            k += s.kn;
+            kr += s.ks * r * r;
+        }
+        if k == 0.0 {
+            let (kn, ks) = models
+                .ball_ball
+                .stiffness()
+                .stiffness(PairSize::balls(r, r));
+            k = kn;
+            kr = ks * r * r;
+        }
+        if k > 0.0 {
+            best = best.min((balls.mass[i] / k).sqrt());
+        }
+        if rotation && kr > 0.0 {
+            best = best.min((balls.inertia[i] / kr).sqrt());
+        }
+    }
+    best
+}

@@ -1,0 +1,333 @@
+//! The contact force system: geometry and law for every contact, in parallel over the
+//! contact table.
+//!
+//! Each contact reads its balls' rows directly from the ball columns and writes only its own
+//! row, so the result does not depend on the thread count. The kernel is compiled for each
+//! combination of shear, rotation and viscous damping, so a scene pays only for what it uses.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+use super::geometry::{self, Kinematics};
+use super::model::{ContactModel, ContactModels};
+use super::stiffness::PairSize;
+use super::{compression_softening_bond, linear, linear_contact_bond, shear};
+use crate::components::*;
+use crate::parallel::CHUNK;
+use crate::resources::{ModelFeatures, TimeStep};
+use crate::table::single_chunk;
+
+/// A wall as the kernel needs it, indexed by wall id.
+#[derive(Clone, Copy, Debug)]
+pub struct WallSnapshot {
+    /// Plane.
+    pub plane: WallPlane,
+    /// Velocity.
+    pub velocity: DVec3,
+}
+
+/// Read-only views of the ball columns.
+pub struct BallColumns<'a> {
+    /// Centres.
+    pub position: &'a [Position],
+    /// Velocities.
+    pub velocity: &'a [Velocity],
+    /// Spins.
+    pub angular_velocity: &'a [AngularVelocity],
+    /// Radii.
+    pub radius: &'a [Radius],
+    /// Masses.
+    pub mass: &'a [Mass],
+}
+
+/// Mutable views of the contact columns.
+pub struct ContactColumns<'a> {
+    /// Ends (read only).
+    pub ends: &'a [ContactEnds],
+    /// Law state.
+    pub state: &'a mut [ContactState],
+    /// Shear history.
+    pub shear: &'a mut [ShearForce],
+    /// Force output.
+    pub force: &'a mut [ContactForce],
+    /// Moment output.
+    pub moments: &'a mut [ContactMoments],
+}
+
+/// Ball columns the kernel reads.
+pub type BallQuery<'w, 's> = Query<
+    'w,
+    's,
+    (
+        &'static Position,
+        &'static Velocity,
+        &'static AngularVelocity,
+        &'static Radius,
+        &'static Mass,
+    ),
+    With<Ball>,
+>;
+
+/// Contact columns the kernel writes.
+pub type ContactQuery<'w, 's> = Query<
+    'w,
+    's,
+    (
+        &'static ContactEnds,
+        &'static mut ContactState,
+        &'static mut ShearForce,
+        &'static mut ContactForce,
+        &'static mut ContactMoments,
+    ),
+    With<Contact>,
+>;
+
+/// Gathers the walls into a vector indexed by wall id.
+pub fn wall_snapshots(
+    walls: &Query<(&WallId, &WallPlane, &WallVelocity), With<Wall>>,
+    out: &mut Vec<Option<WallSnapshot>>,
+) {
+    out.clear();
+    for (id, plane, velocity) in walls.iter() {
+        let i = id.0 as usize;
+        if out.len() <= i {
+            out.resize(i + 1, None);
+        }
+        out[i] = Some(WallSnapshot {
+            plane: *plane,
+            velocity: velocity.0,
+        });
+    }
+}
+
+/// Computes every contact force of this step (set [`crate::schedule::StepSystems::ContactForces`]).
+pub fn compute_contact_forces(
+    balls: BallQuery,
+    walls: Query<(&WallId, &WallPlane, &WallVelocity), With<Wall>>,
+    mut contacts: ContactQuery,
+    models: Res<ContactModels>,
+    features: Res<ModelFeatures>,
+    time_step: Res<TimeStep>,
+    mut wall_cache: Local<Vec<Option<WallSnapshot>>>,
+) {
+    wall_snapshots(&walls, &mut wall_cache);
+    let Ok(ball_chunks) = balls.contiguous_iter() else {
+        return;
+    };
+    let Some((position, velocity, angular_velocity, radius, mass)) =
+        single_chunk(ball_chunks, "balls")
+    else {
+        return;
+    };
+    let Ok(contact_chunks) = contacts.contiguous_iter_mut() else {
+        return;
+    };
+    let Some((ends, mut state, mut shear, mut force, mut moments)) =
+        single_chunk(contact_chunks, "contacts")
+    else {
+        return;
+    };
+    let balls = BallColumns {
+        position,
+        velocity,
+        angular_velocity,
+        radius,
+        mass,
+    };
+    let columns = ContactColumns {
+        ends,
+        state: state.bypass_change_detection(),
+        shear: shear.bypass_change_detection(),
+        force: force.bypass_change_detection(),
+        moments: moments.bypass_change_detection(),
+    };
+    run_kernel(
+        &balls,
+        &wall_cache,
+        &models,
+        *features,
+        time_step.dt,
+        columns,
+    );
+}
+
+/// Dispatches once per step to the kernel compiled for the scene's features.
+pub fn run_kernel(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    models: &ContactModels,
+    features: ModelFeatures,
+    dt: f64,
+    columns: ContactColumns,
+) {
+    let viscous = models.viscous.is_some();
+    match (features.shear, features.rotation, viscous) {
+        (false, false, false) => kernel::<false, false, false>(balls, walls, models, dt, columns),
+        (false, false, true) => kernel::<false, false, true>(balls, walls, models, dt, columns),
+        (true, false, false) => kernel::<true, false, false>(balls, walls, models, dt, columns),
+        (true, false, true) => kernel::<true, false, true>(balls, walls, models, dt, columns),
+        (false, true, false) => kernel::<false, true, false>(balls, walls, models, dt, columns),
+        (false, true, true) => kernel::<false, true, true>(balls, walls, models, dt, columns),
+        (true, true, false) => kernel::<true, true, false>(balls, walls, models, dt, columns),
+        (true, true, true) => kernel::<true, true, true>(balls, walls, models, dt, columns),
+    }
+}
+
+fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    models: &ContactModels,
+    dt: f64,
+    columns: ContactColumns,
+) {
+    (
+        columns.ends.par_chunks(CHUNK),
+        columns.state.par_chunks_mut(CHUNK),
+        columns.shear.par_chunks_mut(CHUNK),
+        columns.force.par_chunks_mut(CHUNK),
+        columns.moments.par_chunks_mut(CHUNK),
+    )
+        .into_par_iter()
+        .for_each(|(ends, state, shear, force, moments)| {
+            for i in 0..ends.len() {
+                contact::<SHEAR, ROTATION, VISCOUS>(
+                    balls,
+                    walls,
+                    models,
+                    dt,
+                    ends[i],
+                    &mut state[i],
+                    &mut shear[i].0,
+                    &mut force[i].0,
+                    &mut moments[i],
+                );
+            }
+        });
+}
+
+/// One contact: geometry, normal law, shear, damping, outputs.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    models: &ContactModels,
+    dt: f64,
+    ends: ContactEnds,
+    state: &mut ContactState,
+    fs: &mut DVec3,
+    force: &mut DVec3,
+    moments: &mut ContactMoments,
+) {
+    let a = ends.a as usize;
+    let xa = balls.position[a].0;
+    let ra = balls.radius[a].0;
+    let va = balls.velocity[a].0;
+    let wa = if ROTATION {
+        balls.angular_velocity[a].0
+    } else {
+        DVec3::ZERO
+    };
+    let (kin, size, b_mass): (Kinematics, PairSize, f64) = if ends.is_wall() {
+        let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
+            clear(state, fs, force, moments);
+            return;
+        };
+        (
+            geometry::ball_wall::<ROTATION>(xa, ra, va, wa, &wall.plane, wall.velocity),
+            PairSize::wall(ra),
+            f64::INFINITY,
+        )
+    } else {
+        let b = ends.b as usize;
+        let rb = balls.radius[b].0;
+        let wb = if ROTATION {
+            balls.angular_velocity[b].0
+        } else {
+            DVec3::ZERO
+        };
+        (
+            geometry::ball_ball::<ROTATION>(
+                xa,
+                balls.position[b].0,
+                ra,
+                rb,
+                va,
+                balls.velocity[b].0,
+                wa,
+                wb,
+            ),
+            PairSize::balls(ra, rb),
+            if VISCOUS { balls.mass[b].0 } else { 0.0 },
+        )
+    };
+    state.overlap = kin.overlap;
+    if kin.overlap < 0.0 && !state.has(flags::BONDED) {
+        clear(state, fs, force, moments);
+        return;
+    }
+    let model = models.get(state.group);
+    let (mut fn_, broke, friction, shear_strength) = match model {
+        ContactModel::Linear(p) => (
+            linear::normal_force(state, kin.overlap),
+            false,
+            p.friction,
+            0.0,
+        ),
+        ContactModel::LinearContactBond(p) => {
+            let (f, broke) = linear_contact_bond::normal_force(p, state, kin.overlap, size);
+            (f, broke, p.friction, p.strength.forces(size).1)
+        }
+        ContactModel::CompressionSofteningBond(p) => {
+            let (f, broke) = compression_softening_bond::normal_force(p, state, kin.overlap, size);
+            (f, broke, p.friction, p.strength.forces(size).1)
+        }
+    };
+    let n = kin.normal;
+    let vn = kin.relative_velocity.dot(n);
+    let vt = kin.relative_velocity - vn * n;
+    if SHEAR {
+        if broke {
+            *fs = DVec3::ZERO;
+        } else {
+            shear::update(fs, &mut fn_, state, n, vt * dt, friction, shear_strength);
+        }
+    }
+    state.normal_force = fn_;
+    let mut total = fn_ * n;
+    if SHEAR {
+        total += *fs;
+    }
+    if VISCOUS && let Some(v) = models.viscous {
+        let ma = balls.mass[a].0;
+        let m_eff = if b_mass.is_finite() {
+            ma * b_mass / (ma + b_mass)
+        } else {
+            ma
+        };
+        total -= 2.0 * v.normal_ratio * (m_eff * state.kn).sqrt() * vn * n;
+        if SHEAR {
+            total -= 2.0 * v.shear_ratio * (m_eff * state.ks).sqrt() * vt;
+        }
+    }
+    *force = total;
+    if ROTATION {
+        let t = n.cross(total);
+        moments.on_a = -kin.arm_a * t;
+        moments.on_b = -kin.arm_b * t;
+    }
+}
+
+#[inline(always)]
+fn clear(
+    state: &mut ContactState,
+    fs: &mut DVec3,
+    force: &mut DVec3,
+    moments: &mut ContactMoments,
+) {
+    state.normal_force = 0.0;
+    *fs = DVec3::ZERO;
+    *force = DVec3::ZERO;
+    *moments = ContactMoments::default();
+}

@@ -1,0 +1,156 @@
+//! Central-difference (leapfrog) integration with local non-viscous damping (spec Section 5):
+//! `v(t+dt/2) = v(t-dt/2) + (F + F_d)/m dt`, `x(t+dt) = x(t) + v(t+dt/2) dt`, with
+//! `F_d = -alpha |F| sign(v)` per component. Rotation is a separate system, scheduled only
+//! when the scene has rotation.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::components::*;
+use crate::parallel::CHUNK;
+use crate::resources::{Gravity, Health, LocalDamping, SimClock, TimeStep};
+use crate::table::single_chunk;
+
+#[inline(always)]
+fn damped(f: DVec3, v: DVec3, alpha: f64) -> DVec3 {
+    if alpha == 0.0 {
+        return f;
+    }
+    let sign = |x: f64| {
+        if x > 0.0 {
+            1.0
+        } else if x < 0.0 {
+            -1.0
+        } else {
+            0.0
+        }
+    };
+    DVec3::new(
+        f.x - alpha * f.x.abs() * sign(v.x),
+        f.y - alpha * f.y.abs() * sign(v.y),
+        f.z - alpha * f.z.abs() * sign(v.z),
+    )
+}
+
+/// Moves the balls (set `Integrate`); a non-finite result stops the run with a diagnosis.
+#[allow(clippy::type_complexity)]
+pub fn integrate_translation(
+    mut balls: Query<
+        (
+            &BallId,
+            &mut Position,
+            &mut Velocity,
+            &Force,
+            &Mass,
+            &BallMotion,
+        ),
+        With<Ball>,
+    >,
+    time_step: Res<TimeStep>,
+    gravity: Res<Gravity>,
+    damping: Res<LocalDamping>,
+    clock: Res<SimClock>,
+    mut health: ResMut<Health>,
+) {
+    let Ok(chunks) = balls.contiguous_iter_mut() else {
+        return;
+    };
+    let Some((ids, mut pos, mut vel, force, mass, motion)) = single_chunk(chunks, "balls") else {
+        return;
+    };
+    let dt = time_step.dt;
+    let g = gravity.0;
+    let alpha = damping.0;
+    let bad: Option<usize> = (
+        pos.bypass_change_detection().par_chunks_mut(CHUNK),
+        vel.bypass_change_detection().par_chunks_mut(CHUNK),
+        force.par_chunks(CHUNK),
+        mass.par_chunks(CHUNK),
+        motion.par_chunks(CHUNK),
+    )
+        .into_par_iter()
+        .enumerate()
+        .map(|(c, (p, v, f, m, motion))| {
+            let mut bad = None;
+            for k in 0..p.len() {
+                if motion[k] == BallMotion::Free {
+                    let total = f[k].0 + m[k].0 * g;
+                    v[k].0 += damped(total, v[k].0, alpha) * (dt / m[k].0);
+                }
+                p[k].0 += v[k].0 * dt;
+                if bad.is_none() && !(p[k].0.is_finite() && v[k].0.is_finite()) {
+                    bad = Some(c * CHUNK + k);
+                }
+            }
+            bad
+        })
+        .reduce(
+            || None,
+            |x, y| match (x, y) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            },
+        );
+    if let Some(row) = bad {
+        health.fail(
+            clock.step,
+            format!(
+                "ball {} has a non-finite position or velocity (force {:?})",
+                ids[row].0, force[row].0
+            ),
+            format!(
+                "the time step was {:.3e} s against a critical {:.3e} s; try a smaller safety factor",
+                dt, time_step.critical
+            ),
+        );
+    }
+}
+
+/// Spins the balls (set `Integrate`), with local damping on the torque.
+pub fn integrate_rotation(
+    mut balls: Query<(&mut AngularVelocity, &Torque, &MomentOfInertia, &BallMotion), With<Ball>>,
+    time_step: Res<TimeStep>,
+    damping: Res<LocalDamping>,
+) {
+    let Ok(chunks) = balls.contiguous_iter_mut() else {
+        return;
+    };
+    let Some((mut w, torque, inertia, motion)) = single_chunk(chunks, "balls") else {
+        return;
+    };
+    let dt = time_step.dt;
+    let alpha = damping.0;
+    (
+        w.bypass_change_detection().par_chunks_mut(CHUNK),
+        torque.par_chunks(CHUNK),
+        inertia.par_chunks(CHUNK),
+        motion.par_chunks(CHUNK),
+    )
+        .into_par_iter()
+        .for_each(|(w, t, i, motion)| {
+            for k in 0..w.len() {
+                if motion[k] == BallMotion::Free {
+                    w[k].0 += damped(t[k].0, w[k].0, alpha) * (dt / i[k].0);
+                }
+            }
+        });
+}
+
+/// Moves walls with their velocity (set `Integrate`).
+pub fn move_walls(
+    mut walls: Query<(&mut WallPlane, &WallVelocity), With<Wall>>,
+    time_step: Res<TimeStep>,
+) {
+    for (mut plane, v) in walls.iter_mut() {
+        if v.0 != DVec3::ZERO {
+            plane.point += v.0 * time_step.dt;
+        }
+    }
+}
+
+/// Advances simulated time (last in set `Integrate`).
+pub fn advance_clock(mut clock: ResMut<SimClock>, time_step: Res<TimeStep>) {
+    clock.step += 1;
+    clock.time += time_step.dt;
+}

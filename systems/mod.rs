@@ -1,0 +1,111 @@
+//! The systems of a time step, one module per stage, each added as a plugin.
+//!
+//! [`DemPlugins`] adds the ones a scene needs: no rotation system in a rotation-free scene,
+//! no shear work in a frictionless, bond-free one (see [`crate::resources::ModelFeatures`]).
+
+pub mod accumulate;
+pub mod broadphase;
+pub mod contact;
+pub mod integrate;
+pub mod output;
+pub mod statistics;
+
+use bevy_ecs::prelude::*;
+
+use crate::resources::ModelFeatures;
+use crate::simulation::{Plugin, Simulation, StepSystems};
+use contact::model::ContactModels;
+
+/// Contact geometry and laws, force reset and accumulation.
+pub struct ContactForcePlugin {
+    /// The contact models to start with.
+    pub models: ContactModels,
+}
+
+impl Plugin for ContactForcePlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.world.insert_resource(self.models);
+        sim.add_systems(StepSystems::ResetForces, accumulate::reset_forces);
+        sim.add_systems(
+            StepSystems::ContactForces,
+            contact::force::compute_contact_forces,
+        );
+        sim.add_systems(StepSystems::Accumulate, accumulate::accumulate_forces);
+    }
+    fn name(&self) -> &'static str {
+        "contact_forces"
+    }
+}
+
+/// Leapfrog translation, wall motion and the clock.
+pub struct IntegratorPlugin;
+
+impl Plugin for IntegratorPlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.add_systems(
+            StepSystems::Integrate,
+            (
+                integrate::integrate_translation,
+                integrate::move_walls,
+                integrate::advance_clock,
+            )
+                .chain(),
+        );
+    }
+    fn name(&self) -> &'static str {
+        "integrator"
+    }
+}
+
+/// Ball rotation: only scheduled in scenes that have it, and run while a stage enables it.
+pub struct RotationPlugin;
+
+fn rotation_enabled(features: Res<ModelFeatures>) -> bool {
+    features.rotation
+}
+
+impl Plugin for RotationPlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.add_systems(
+            StepSystems::Integrate,
+            integrate::integrate_rotation
+                .run_if(rotation_enabled)
+                .before(integrate::advance_clock),
+        );
+    }
+    fn name(&self) -> &'static str {
+        "rotation"
+    }
+}
+
+/// The standard set for a scene: broadphase, contacts, integration, statistics, and
+/// rotation only if the scene can rotate.
+pub struct DemPlugins {
+    /// Contact models to start with.
+    pub models: ContactModels,
+    /// Neighbour skin, m.
+    pub skin: f64,
+    /// Whether any stage of the scene rotates balls.
+    pub rotation: bool,
+    /// Steps between measurements.
+    pub measure_every: u64,
+}
+
+impl Plugin for DemPlugins {
+    fn build(&self, sim: &mut Simulation) {
+        sim.add_plugin(broadphase::BroadPhasePlugin { skin: self.skin });
+        sim.add_plugin(ContactForcePlugin {
+            models: self.models,
+        });
+        sim.add_plugin(IntegratorPlugin);
+        if self.rotation {
+            sim.add_plugin(RotationPlugin);
+        }
+        sim.add_plugin(statistics::StatisticsPlugin {
+            every: self.measure_every,
+        });
+    }
+    fn name(&self) -> &'static str {
+        "dem"
+    }
+}

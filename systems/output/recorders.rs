@@ -1,0 +1,195 @@
+//! Recorded tables: systems in the `Output` set append rows while a stage asks for them;
+//! the runner writes them as CSV. They read the state and never write it.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use bevy_ecs::prelude::*;
+
+use crate::components::*;
+use crate::resources::{SimClock, TimeStep};
+use crate::scenario::TableKind;
+use crate::simulation::{Plugin, Simulation, StepSystems};
+use crate::table::single_chunk;
+
+/// A table of numbers with named columns.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Table {
+    /// Column names.
+    pub columns: Vec<&'static str>,
+    /// Rows, each as long as `columns`.
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Table {
+    /// An empty table with these columns.
+    pub fn new(columns: &[&'static str]) -> Self {
+        Self {
+            columns: columns.to_vec(),
+            rows: Vec::new(),
+        }
+    }
+
+    /// The values of one column.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.columns.iter().position(|c| *c == name)?;
+        Some(self.rows.iter().map(|r| r[i]).collect())
+    }
+
+    /// CSV text: a header line and one line per row, numbers in shortest round-trip form.
+    pub fn to_csv(&self) -> String {
+        let mut s = self.columns.join(",");
+        s.push('\n');
+        for r in &self.rows {
+            for (i, v) in r.iter().enumerate() {
+                if i > 0 {
+                    s.push(',');
+                }
+                let _ = write!(s, "{v:?}");
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Writes the CSV atomically.
+    pub fn write_csv(&self, path: &Path) -> std::io::Result<()> {
+        super::atomic::write(path, self.to_csv().as_bytes())
+    }
+}
+
+/// All recorded tables and which are recording in the current stage (and how often).
+#[derive(Resource, Default, Debug)]
+pub struct Recorders {
+    /// Tables by kind.
+    pub tables: BTreeMap<TableKind, Table>,
+    /// Active tables and their step interval.
+    pub active: BTreeMap<TableKind, u64>,
+}
+
+/// Adds the recorders.
+pub struct RecorderPlugin;
+
+impl Plugin for RecorderPlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.world.init_resource::<Recorders>();
+        sim.add_systems(StepSystems::Output, record_tables);
+    }
+    fn name(&self) -> &'static str {
+        "recorders"
+    }
+}
+
+fn due(world: &World, kind: TableKind) -> bool {
+    let step = world.resource::<SimClock>().step;
+    world
+        .resource::<Recorders>()
+        .active
+        .get(&kind)
+        .is_some_and(|every| step.is_multiple_of(*every))
+}
+
+/// Appends the rows of every table due this step.
+pub fn record_tables(world: &mut World) {
+    if world.resource::<Recorders>().active.is_empty() {
+        return;
+    }
+    // forces were evaluated at the start of the step, before the clock advanced
+    let clock = *world.resource::<SimClock>();
+    let t_force = clock.time - world.resource::<TimeStep>().dt;
+    if due(world, TableKind::ContactForce) {
+        let rows = contact_force_rows(world, t_force, clock.step);
+        let mut rec = world.resource_mut::<Recorders>();
+        let table = rec
+            .tables
+            .entry(TableKind::ContactForce)
+            .or_insert_with(|| {
+                Table::new(&[
+                    "time",
+                    "step",
+                    "ball_a",
+                    "ball_b",
+                    "overlap",
+                    "normal_force",
+                    "shear_force",
+                ])
+            });
+        table.rows.extend(rows);
+    }
+    if due(world, TableKind::Energy) {
+        let row = energy_row(world, clock.time);
+        let mut rec = world.resource_mut::<Recorders>();
+        rec.tables
+            .entry(TableKind::Energy)
+            .or_insert_with(|| {
+                Table::new(&[
+                    "time",
+                    "step",
+                    "kinetic_energy",
+                    "elastic_energy",
+                    "total_energy",
+                ])
+            })
+            .rows
+            .push(vec![
+                row[0],
+                clock.step as f64,
+                row[1],
+                row[2],
+                row[1] + row[2],
+            ]);
+    }
+}
+
+fn contact_force_rows(world: &mut World, time: f64, step: u64) -> Vec<Vec<f64>> {
+    let ids: Vec<u32> = {
+        let mut q = world.query_filtered::<&BallId, With<Ball>>();
+        q.iter(world).map(|b| b.0).collect()
+    };
+    let mut q = world.query_filtered::<(&ContactEnds, &ContactState, &ShearForce), With<Contact>>();
+    let mut rows = Vec::new();
+    if let Some((ends, state, shear)) = q
+        .contiguous_iter(world)
+        .ok()
+        .and_then(|c| single_chunk(c, "contacts"))
+    {
+        for i in 0..ends.len() {
+            if ends[i].is_wall() {
+                continue;
+            }
+            rows.push(vec![
+                time,
+                step as f64,
+                ids[ends[i].a as usize] as f64,
+                ids[ends[i].b as usize] as f64,
+                state[i].overlap,
+                state[i].normal_force,
+                shear[i].0.length(),
+            ]);
+        }
+    }
+    rows
+}
+
+/// `[time, kinetic, elastic]`: kinetic energy of the balls and energy stored in the normal
+/// and shear springs (`Fn^2 / 2kn + |Fs|^2 / 2ks`), J.
+fn energy_row(world: &mut World, time: f64) -> [f64; 3] {
+    let mut kinetic = 0.0;
+    let mut q = world
+        .query_filtered::<(&Mass, &Velocity, &MomentOfInertia, &AngularVelocity), With<Ball>>();
+    for (m, v, i, w) in q.iter(world) {
+        kinetic += 0.5 * m.0 * v.0.length_squared() + 0.5 * i.0 * w.0.length_squared();
+    }
+    let mut elastic = 0.0;
+    let mut c = world.query_filtered::<(&ContactState, &ShearForce), With<Contact>>();
+    for (s, fs) in c.iter(world) {
+        if s.kn > 0.0 {
+            elastic += 0.5 * s.normal_force * s.normal_force / s.kn;
+        }
+        if s.ks > 0.0 {
+            elastic += 0.5 * fs.0.length_squared() / s.ks;
+        }
+    }
+    [time, kinetic, elastic]
+}

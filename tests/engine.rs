@@ -1,0 +1,277 @@
+//! Engine checks through the headless API: a test builds a world by hand, adds plugins,
+//! steps it and reads components.
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+
+use csbdem::components::*;
+use csbdem::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
+use csbdem::systems::DemPlugins;
+use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
+use csbdem::systems::contact::stiffness::StiffnessRule;
+use csbdem::{BallSpec, Plugin, Simulation, StepSystems, WallSpec};
+
+fn linear(stiffness: StiffnessRule, friction: f64) -> ContactModels {
+    let m = ContactModel::Linear(LinearParams {
+        stiffness,
+        friction,
+    });
+    ContactModels {
+        ball_ball: m,
+        ball_wall: m,
+        viscous: None,
+    }
+}
+
+fn floor() -> WallSpec {
+    WallSpec {
+        name: "floor".into(),
+        plane: WallPlane {
+            point: DVec3::ZERO,
+            normal: DVec3::Z,
+        },
+        velocity: DVec3::ZERO,
+    }
+}
+
+fn ball(position: DVec3, radius: f64) -> BallSpec {
+    BallSpec {
+        position,
+        radius,
+        density: 2500.0,
+        velocity: DVec3::ZERO,
+        motion: BallMotion::Free,
+    }
+}
+
+fn sim_with(models: ContactModels, rotation: bool, dt: TimeStepRule) -> Simulation {
+    let mut sim = Simulation::new();
+    sim.world.insert_resource(TimeStep {
+        dt: match dt {
+            TimeStepRule::Fixed(d) => d,
+            _ => 0.0,
+        },
+        rule: dt,
+        critical: f64::INFINITY,
+    });
+    sim.world.insert_resource(ModelFeatures {
+        shear: models.needs_shear(),
+        rotation,
+    });
+    sim.add_plugin(DemPlugins {
+        models,
+        skin: 1e-4,
+        rotation,
+        measure_every: 10,
+    });
+    sim
+}
+
+#[test]
+fn local_damping_shrinks_each_half_cycle_by_the_theoretical_factor() {
+    let kn = 1.0e3;
+    let alpha = 0.3;
+    let r: f64 = 1.0e-3;
+    let m = 2500.0 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+    let g = 9.81;
+    let delta0 = m * g / kn; // equilibrium overlap on the floor
+    let period = 2.0 * std::f64::consts::PI * (m / kn).sqrt();
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn, ks: kn }, 0.0),
+        false,
+        TimeStepRule::Fixed(period / 4000.0),
+    );
+    sim.world.insert_resource(Gravity(DVec3::new(0.0, 0.0, -g)));
+    sim.world.insert_resource(LocalDamping(alpha));
+    sim.spawn_wall(floor());
+    // start 0.5 delta0 above equilibrium (still pressed, so the spring never lets go)
+    sim.spawn_balls([ball(DVec3::new(0.0, 0.0, r - 0.5 * delta0), r)]);
+    let mut z = Vec::new();
+    for _ in 0..12000 {
+        sim.step().unwrap();
+        let mut q = sim.world.query::<&Position>();
+        z.push(q.single(&sim.world).unwrap().0.z);
+    }
+    let eq = r - delta0;
+    let extremes: Vec<f64> = (1..z.len() - 1)
+        .filter(|&i| (z[i] - z[i - 1]) * (z[i + 1] - z[i]) < 0.0)
+        .map(|i| (z[i] - eq).abs())
+        .collect();
+    assert!(extremes.len() >= 4, "found {} extremes", extremes.len());
+    let expected = ((1.0 - alpha) / (1.0 + alpha)).sqrt();
+    for w in extremes.windows(2).take(4) {
+        let ratio = w[1] / w[0];
+        assert!(
+            (ratio - expected).abs() < 0.005 * expected,
+            "half-cycle amplitude ratio {ratio}, theory {expected}"
+        );
+    }
+}
+
+#[test]
+fn broadphase_contacts_get_deformability_stiffness() {
+    let emod = 1.2e8;
+    let mut sim = sim_with(
+        linear(StiffnessRule::Deformability { emod, kratio: 2.0 }, 0.0),
+        false,
+        TimeStepRule::Auto { safety: 0.5 },
+    );
+    sim.spawn_wall(floor());
+    let (r1, r2) = (1.0e-4, 1.5e-4);
+    sim.spawn_balls([
+        ball(DVec3::new(0.0, 0.0, r1), r1),
+        ball(DVec3::new(0.0, 0.0, 2.0 * r1 + r2), r2),
+    ]);
+    sim.step().unwrap();
+    let mut q = sim.world.query::<(&ContactEnds, &ContactState)>();
+    let mut seen = 0;
+    for (e, s) in q.iter(&sim.world) {
+        let pi = std::f64::consts::PI;
+        let expected = if e.is_wall() {
+            pi * r1 * emod
+        } else {
+            pi * r1 * r1 * emod / (r1 + r2)
+        };
+        assert!(
+            (s.kn - expected).abs() < 1e-12 * expected,
+            "{e:?}: {} vs {expected}",
+            s.kn
+        );
+        assert!((s.ks - expected / 2.0).abs() < 1e-12 * expected);
+        seen += 1;
+    }
+    assert_eq!(
+        seen, 2,
+        "one ball-ball and one ball-wall contact (the upper ball is beyond reach of the floor)"
+    );
+}
+
+/// A jittered lattice of balls in a box of six walls, settling under gravity with friction.
+fn settling_box(threads: usize) -> Vec<(u32, [u64; 3], [u64; 3])> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let mut sim = sim_with(
+            linear(
+                StiffnessRule::Deformability {
+                    emod: 1e7,
+                    kratio: 2.0,
+                },
+                0.5,
+            ),
+            true,
+            TimeStepRule::Auto { safety: 0.5 },
+        );
+        sim.world
+            .insert_resource(Gravity(DVec3::new(0.0, 0.0, -9.81)));
+        sim.world.insert_resource(LocalDamping(0.3));
+        let n = 12;
+        let r = 1.0e-3;
+        let edge = n as f64 * 2.0 * r;
+        for (i, (p, nrm)) in [
+            (DVec3::ZERO, DVec3::X),
+            (DVec3::splat(edge), -DVec3::X),
+            (DVec3::ZERO, DVec3::Y),
+            (DVec3::splat(edge), -DVec3::Y),
+            (DVec3::ZERO, DVec3::Z),
+            (DVec3::splat(edge), -DVec3::Z),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            sim.spawn_wall(WallSpec {
+                name: format!("w{i}"),
+                plane: WallPlane {
+                    point: p,
+                    normal: nrm,
+                },
+                velocity: DVec3::ZERO,
+            });
+        }
+        let mut seed = 12345u64;
+        let mut rnd = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut balls = Vec::new();
+        for iz in 0..n {
+            for iy in 0..n {
+                for ix in 0..n {
+                    let c = DVec3::new(ix as f64, iy as f64, iz as f64) * 2.0 * r + DVec3::splat(r);
+                    let jitter = DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5) * 0.2 * r;
+                    balls.push(ball(c + jitter, r * (0.85 + 0.15 * rnd())));
+                }
+            }
+        }
+        sim.spawn_balls(balls);
+        sim.step_n(600).unwrap();
+        let mut q = sim.world.query::<(&BallId, &Position, &AngularVelocity)>();
+        let mut out: Vec<_> = q
+            .iter(&sim.world)
+            .map(|(id, p, w)| {
+                (
+                    id.0,
+                    [p.0.x.to_bits(), p.0.y.to_bits(), p.0.z.to_bits()],
+                    [w.0.x.to_bits(), w.0.y.to_bits(), w.0.z.to_bits()],
+                )
+            })
+            .collect();
+        out.sort();
+        out
+    })
+}
+
+#[test]
+fn same_bits_on_repeat_and_on_one_or_two_threads() {
+    let a = settling_box(1);
+    let b = settling_box(2);
+    let c = settling_box(2);
+    assert_eq!(a.len(), 1728);
+    assert!(
+        a.iter().any(|x| x.2 != [0, 0, 0]),
+        "the scene rotates balls"
+    );
+    assert_eq!(b, c, "two runs on two threads");
+    assert_eq!(a, b, "one thread against two");
+}
+
+/// A plugin from outside the crate: the largest speed, measured every step.
+#[derive(Resource, Default)]
+struct MaxSpeed(f64);
+
+struct MaxSpeedPlugin;
+
+fn measure_max_speed(balls: Query<&Velocity, With<Ball>>, mut out: ResMut<MaxSpeed>) {
+    out.0 = balls.iter().map(|v| v.0.length()).fold(0.0, f64::max);
+}
+
+impl Plugin for MaxSpeedPlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.world.init_resource::<MaxSpeed>();
+        sim.add_systems(StepSystems::Statistics, measure_max_speed);
+    }
+    fn name(&self) -> &'static str {
+        "max_speed"
+    }
+}
+
+#[test]
+fn a_custom_statistic_plugin_runs_in_a_scenario_scene() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_elastic.toml");
+    let loaded = csbdem::scenario::load(&path, &[]).unwrap();
+    let mut sim = csbdem::scenario::build::simulation(&loaded.scenario);
+    sim.add_plugin(MaxSpeedPlugin);
+    csbdem::scenario::build::apply_stage_start(&mut sim, &loaded.scenario, 0).unwrap();
+    sim.step_n(10).unwrap();
+    let v = sim.world.resource::<MaxSpeed>().0;
+    assert!(
+        (v - 0.1).abs() < 1e-12,
+        "before the collision both balls move at 0.1 m/s: {v}"
+    );
+    assert!(sim.has_plugin("max_speed"));
+}

@@ -1,0 +1,92 @@
+//! Scenario files: every good file (the shipped `scenarios/` and `tests/good/`) loads; every
+//! bad file under `tests/bad/` is refused with the message fragment on its first line
+//! (`# expect: ...`), which names the key or the file.
+
+use std::path::{Path, PathBuf};
+
+use csbdem::scenario;
+
+fn toml_files(dir: &str) -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn good_files_load() {
+    let mut n = 0;
+    for dir in ["scenarios", "tests/good"] {
+        for f in toml_files(dir) {
+            if let Err(e) = scenario::load(&f, &[]) {
+                panic!("{} should load: {e}", f.display());
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 3);
+}
+
+#[test]
+fn bad_files_are_refused_with_their_message() {
+    let files = toml_files("tests/bad");
+    assert!(
+        files.len() >= 20,
+        "at least 20 malformed files, found {}",
+        files.len()
+    );
+    for f in files {
+        let text = std::fs::read_to_string(&f).unwrap();
+        let expect = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# expect: "))
+            .unwrap_or_else(|| panic!("{} lacks its `# expect:` line", f.display()))
+            .trim();
+        match scenario::load(&f, &[]) {
+            Ok(_) => panic!("{} was accepted", f.display()),
+            Err(e) => {
+                let msg = e.to_string();
+                assert!(
+                    msg.contains(expect),
+                    "{}:\n  got:      {msg}\n  expected: {expect}",
+                    f.display()
+                );
+                assert!(
+                    msg.starts_with(&f.display().to_string()),
+                    "the message names the file: {msg}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn overrides_get_the_same_validation_as_the_file() {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_csb.toml");
+    let ok = scenario::load(&f, &["contact.ball_ball.rsc=0.2".into()]).unwrap();
+    assert_eq!(ok.scenario.contact.ball_ball.unwrap().rsc, Some(0.2));
+    let e = scenario::load(&f, &["contact.ball_ball.rsc=-1".into()]).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("contact.ball_ball.rsc: -1 is outside the allowed range [0, 1]"),
+        "{e}"
+    );
+    let e = scenario::load(&f, &["contact.ball_ball.rcs=0.1".into()]).unwrap_err();
+    assert!(e.to_string().contains("unknown field `rcs`"), "{e}");
+    let e = scenario::load(&f, &["stage.load.until.overlap_above=high".into()]).unwrap_err();
+    assert!(
+        e.to_string().contains("stage[0].until.overlap_above"),
+        "{e}"
+    );
+    let e = scenario::load(Path::new("no/such/file.toml"), &[]).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("no/such/file.toml: cannot read the file"),
+        "{e}"
+    );
+}
