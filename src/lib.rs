@@ -9,6 +9,7 @@ pub mod components;
 pub mod parallel;
 pub mod resources;
 pub mod rng;
+pub mod sample;
 pub mod simulation;
 pub mod table;
 

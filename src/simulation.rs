@@ -193,6 +193,11 @@ impl Simulation {
         id
     }
 
+    /// The id the next spawned wall gets (sample files save it so ids are never reused).
+    pub fn next_wall_id(&self) -> u32 {
+        self.next_wall_id
+    }
+
     /// The next wall id (for restoring saved walls with their ids).
     pub fn reserve_wall_ids(&mut self, next: u32) {
         self.next_wall_id = self.next_wall_id.max(next);
