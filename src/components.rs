@@ -182,6 +182,9 @@ pub struct ContactState {
     pub plastic_overlap: f64,
     /// CSB elastic force reached at yield `F_y`, N (0 before yield).
     pub yield_force: f64,
+    /// Overlap at which the bond was made force-free, m (0 unless bonded with
+    /// `reference = "current"`); CSB yield counts the overlap beyond it.
+    pub reference_overlap: f64,
     /// Overlap at the last update, m (negative: a gap).
     pub overlap: f64,
     /// Which contact-model slot applies.

@@ -15,7 +15,9 @@ use crate::resources::{Diagnosis, SimClock, TimeStep};
 use crate::scenario::{LoadedScenario, Scenario, ScenarioError, TableKind, Until, build};
 use crate::simulation::Simulation;
 use crate::systems::output::recorders::Recorders;
+use crate::systems::output::report::Report;
 use crate::systems::output::{atomic, figures};
+use crate::systems::packing::RadiusGrowth;
 use crate::systems::statistics::{Measurements, measure};
 use crate::table::single_chunk;
 
@@ -129,6 +131,7 @@ pub fn run_protocol(
                 break;
             }
         };
+        build::finish_stage(sim, s, i);
         stages.push(StageRecord {
             name: st.name.clone(),
             steps,
@@ -150,6 +153,14 @@ fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result
     let started = Instant::now();
     let mut sim = build::simulation(s);
     let (stages, failure) = run_protocol(&mut sim, s, &file, opts.quiet, |sim, stages| {
+        let index = stages.len() - 1;
+        if s.stages[index]
+            .until
+            .as_ref()
+            .is_some_and(|u| u.strain.is_some())
+        {
+            build::analyse_uniaxial(sim, s, Some(&opts.out_dir));
+        }
         write_outputs(sim, loaded, opts, threads, stages, started, None).map(|_| ())
     });
     let summary = write_outputs(
@@ -223,7 +234,20 @@ fn condition(
         let tol = TARGET_TOLERANCE * x.abs().max(1e-300);
         return (o <= x + tol, 0.0);
     }
+    if let Some(target) = until.strain {
+        let e = crate::systems::loading::read_specimen(&mut sim.world)
+            .map(|r| r.strain)
+            .unwrap_or(0.0);
+        return (e >= target * (1.0 - TARGET_TOLERANCE), e / target);
+    }
     if let Some(r) = until.unbalanced_force_ratio {
+        if sim
+            .world
+            .get_resource::<RadiusGrowth>()
+            .is_some_and(|g| !g.done())
+        {
+            return (false, 0.0);
+        }
         let m = *sim.world.resource::<Measurements>();
         if m.step != sim.steps() {
             return (false, progress_of_ratio(*first_ratio, None, r));
@@ -372,6 +396,9 @@ fn summary(
                 .collect(),
         ),
     );
+    if let Some(r) = sim.world.get_resource::<Report>() {
+        r.merge_into(&mut out);
+    }
     out.insert("files".into(), json!(files));
     out.insert("completed".into(), json!(failure.is_none()));
     if let Some(f) = failure {

@@ -7,7 +7,9 @@ pub mod accumulate;
 pub mod broadphase;
 pub mod contact;
 pub mod integrate;
+pub mod loading;
 pub mod output;
+pub mod packing;
 pub mod statistics;
 
 use bevy_ecs::prelude::*;

@@ -7,3 +7,4 @@ pub mod curve;
 pub mod cycles;
 pub mod fabric;
 pub mod layers;
+pub mod uniaxial;

@@ -6,12 +6,17 @@ use glam::DVec3;
 use super::*;
 use crate::components::*;
 use crate::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
+use crate::scenario::TableKind;
 use crate::simulation::{BallSpec, Simulation, WallSpec};
 use crate::systems::DemPlugins;
 use crate::systems::broadphase::{NeighborSettings, request_rebuild};
 use crate::systems::contact::model::*;
 use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::output::recorders::{RecorderPlugin, Recorders};
+use crate::systems::output::report::Report;
+use crate::systems::packing::{
+    PackSpec, bond_contacts, coordination_number, expected_ball_count, start_packing,
+};
 
 /// The law a file entry describes.
 pub fn contact_model(e: &ContactModelEntry) -> ContactModel {
@@ -144,6 +149,7 @@ pub fn simulation(s: &Scenario) -> Simulation {
         measure_every: s.motion.measure_every,
     });
     sim.add_plugin(RecorderPlugin);
+    sim.world.init_resource::<Report>();
     let density = s.bodies.density.unwrap_or(1.0);
     sim.spawn_balls(s.bodies.balls.iter().map(|b| BallSpec {
         position: DVec3::from_array(b.position),
@@ -223,6 +229,50 @@ pub fn apply_stage_start(
             .insert_resource(features(&models, s.motion.rotation));
         crate::systems::contact::refresh_stiffness(&mut sim.world);
     }
+    if let Some(p) = &st.pack {
+        let spec = PackSpec {
+            box_edge: p.box_edge,
+            radius_min: p.radius_min,
+            radius_max: p.radius_max,
+            scale: p.scale,
+            porosity: p.porosity,
+            insertion_fraction: p.insertion_fraction,
+            candidates: p.candidates,
+            grow_steps: p.grow_steps,
+            grow_increments: p.grow_increments,
+            density: s.bodies.density.unwrap_or(1.0),
+        };
+        let n = start_packing(sim, &spec);
+        set_skin_from_balls(sim, s.motion.skin);
+        let mut report = sim.world.resource_mut::<Report>();
+        report.set("packing.expected_balls", expected_ball_count(&spec).round());
+        report.set("packing.balls", n as f64);
+        report.set("packing.target_porosity", p.porosity);
+        report.set("packing.box_edge_m", p.box_edge);
+        report.set("packing.scale", p.scale);
+    }
+    if let Some(b) = &st.bond {
+        let n = bond_contacts(
+            &mut sim.world,
+            b.gap_tolerance,
+            b.reference == BondReference::Current,
+        );
+        let z = coordination_number(&mut sim.world);
+        let mut report = sim.world.resource_mut::<Report>();
+        report.set("bonding.bonds", n as f64);
+        report.set("bonding.coordination_number", z);
+        report.set("bonding.gap_tolerance_m", b.gap_tolerance);
+    }
+    if let Some(sp) = &st.specimen {
+        // a new strain origin: the curve starts again
+        sim.world
+            .resource_mut::<Recorders>()
+            .tables
+            .remove(&TableKind::StressStrain);
+        crate::systems::loading::define_specimen(&mut sim.world, &sp.top, &sp.bottom, sp.area)
+            .map_err(|m| (format!("{k}.specimen"), m))?;
+        crate::systems::loading::set_reference_positions(&mut sim.world);
+    }
     if let Some(d) = st.local_damping {
         sim.world.insert_resource(LocalDamping(d));
     }
@@ -241,4 +291,118 @@ fn no_wall(sim: &mut Simulation, name: &str) -> String {
         "no wall named `{name}`; walls present: [{}]",
         names.join(", ")
     )
+}
+
+/// Records what a stage measured when it ends (packing: porosity, locked-in stress).
+pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
+    let st = &s.stages[index];
+    if st.until.as_ref().is_some_and(|u| u.strain.is_some()) {
+        analyse_uniaxial(sim, s, None);
+    }
+    if let Some(p) = &st.pack {
+        let edge = p.box_edge;
+        let porosity = crate::systems::packing::porosity(&mut sim.world, edge.powi(3));
+        let m = crate::systems::statistics::measure(&mut sim.world);
+        let stress = crate::systems::packing::mean_wall_stress(&mut sim.world, edge * edge);
+        let z = coordination_number(&mut sim.world);
+        let mut report = sim.world.resource_mut::<Report>();
+        report.set("packing.porosity", porosity);
+        report.set("packing.locked_in_mean_stress_pa", stress);
+        report.set("packing.coordination_number", z);
+        report.set("packing.unbalanced_force_ratio", m.unbalanced_force_ratio);
+        if let Some(r) = st.until.as_ref().and_then(|u| u.unbalanced_force_ratio) {
+            report.set("packing.unbalanced_force_ratio_threshold", r);
+        }
+    }
+}
+
+/// After a strain-controlled stage that recorded the stress-strain curve: E, yield strength
+/// and the rest of the uniaxial figures into the report, and the Fig. 16 chart.
+pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario, out_dir: Option<&std::path::Path>) {
+    use crate::analysis::curve::CurvePoint;
+    let Some(table) = sim
+        .world
+        .resource::<Recorders>()
+        .tables
+        .get(&TableKind::StressStrain)
+        .cloned()
+    else {
+        return;
+    };
+    let (Some(strain), Some(stress)) = (table.column("strain"), table.column("stress_pa")) else {
+        return;
+    };
+    let curve: Vec<CurvePoint> = strain
+        .iter()
+        .zip(&stress)
+        .map(|(e, s)| CurvePoint {
+            strain: *e,
+            stress: *s,
+        })
+        .collect();
+    let result = crate::analysis::uniaxial::measure(&curve);
+    let speed = sim
+        .world
+        .get_resource::<crate::systems::loading::Specimen>()
+        .cloned()
+        .and_then(|sp| {
+            let mut q = sim.world.query::<(&WallId, &WallPlane, &WallVelocity)>();
+            q.iter(&sim.world)
+                .find(|(id, _, _)| **id == sp.top)
+                .map(|(_, p, v)| (v.0.dot(p.normal).abs(), sp.initial_height))
+        });
+    let mean_d = {
+        let mut q = sim.world.query_filtered::<&Radius, With<Ball>>();
+        let (sum, n) = q
+            .iter(&sim.world)
+            .fold((0.0, 0usize), |(a, n), r| (a + r.0, n + 1));
+        if n > 0 { 2.0 * sum / n as f64 } else { 0.0 }
+    };
+    let mut report = sim.world.resource_mut::<Report>();
+    if let Some(r) = &result {
+        report.set("elastic_modulus_pa", r.elastic_modulus_pa);
+        report.set_value(
+            "elastic_modulus_rule",
+            r.elastic_modulus_rule.clone().into(),
+        );
+        report.set("yield_strength_pa", r.yield_strength_pa);
+        report.set("yield_strain", r.yield_strain);
+        report.set_value("yield_strength_rule", r.yield_rule.clone().into());
+        report.set("peak_stress_pa", r.peak_stress_pa);
+        report.set("initial_stress_pa", r.initial_stress_pa);
+        report.set_value(
+            "end_of_linearity_strain",
+            r.end_of_linearity_strain
+                .map(serde_json::Value::from)
+                .unwrap_or(serde_json::Value::Null),
+        );
+        if let (Some((v, h)), Some(rho)) = (speed, s.bodies.density) {
+            let rate = v / h;
+            report.set("platen_speed_m_per_s", v);
+            report.set("strain_rate_per_s", rate);
+            report.set(
+                "inertial_number",
+                rate * mean_d * (rho / r.yield_strength_pa).sqrt(),
+            );
+        }
+    } else {
+        report.set_value(
+            "elastic_modulus_rule",
+            "not measurable: the curve has no linear stage and plateau to fit".into(),
+        );
+    }
+    if let Some(dir) = out_dir {
+        let yielded = table.column("yielded_contacts").unwrap_or_default();
+        let reference = crate::analysis::uniaxial::paper_reference();
+        if let Err(e) = crate::systems::output::figures::uniaxial_chart(
+            &strain,
+            &stress,
+            &yielded,
+            result.as_ref(),
+            &reference.uniaxial,
+            &dir.join("stress_strain.png"),
+        ) {
+            report.set_value("chart_error", e.to_string().into());
+        }
+    }
 }

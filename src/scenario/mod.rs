@@ -284,6 +284,15 @@ pub struct Stage {
     /// Change local damping from this stage on.
     #[serde(default)]
     pub local_damping: Option<f64>,
+    /// Pack the paper's sample by radius expansion (spec Section 6).
+    #[serde(default)]
+    pub pack: Option<PackEntry>,
+    /// Start measuring a specimen between two platens (strain 0 from here).
+    #[serde(default)]
+    pub specimen: Option<SpecimenEntry>,
+    /// Bond the touching ball-ball contacts (after any model switch of this stage).
+    #[serde(default)]
+    pub bond: Option<BondEntry>,
     /// Tables to record in this stage.
     #[serde(default)]
     pub record: Vec<RecordEntry>,
@@ -293,6 +302,105 @@ pub struct Stage {
     /// Give up after this many steps (an error: the condition was not met).
     #[serde(default)]
     pub max_steps: Option<u64>,
+}
+
+/// The radius-expansion packing (spec Section 6); defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PackEntry {
+    /// Cube edge, m.
+    #[serde(default = "default_box_edge")]
+    pub box_edge: f64,
+    /// Smallest base radius, m.
+    #[serde(default = "default_radius_min")]
+    pub radius_min: f64,
+    /// Largest base radius, m.
+    #[serde(default = "default_radius_max")]
+    pub radius_max: f64,
+    /// Radius multiplier (the paper: 1.5).
+    #[serde(default = "default_scale")]
+    pub scale: f64,
+    /// Target porosity, [0.2, 0.9].
+    #[serde(default = "default_porosity")]
+    pub porosity: f64,
+    /// Radius at insertion over the final radius, (0, 1].
+    #[serde(default = "default_insertion")]
+    pub insertion_fraction: f64,
+    /// Random candidates per ball (the least overlapping is kept).
+    #[serde(default = "default_candidates")]
+    pub candidates: u32,
+    /// Steps over which radii grow to their final value.
+    #[serde(default = "default_grow_steps")]
+    pub grow_steps: u64,
+    /// Equal growth increments within `grow_steps`.
+    #[serde(default = "default_grow_increments")]
+    pub grow_increments: u32,
+}
+
+fn default_box_edge() -> f64 {
+    0.01
+}
+fn default_radius_min() -> f64 {
+    100e-6
+}
+fn default_radius_max() -> f64 {
+    125e-6
+}
+fn default_scale() -> f64 {
+    1.5
+}
+fn default_porosity() -> f64 {
+    0.32
+}
+fn default_insertion() -> f64 {
+    0.95
+}
+fn default_candidates() -> u32 {
+    8
+}
+fn default_grow_steps() -> u64 {
+    2000
+}
+fn default_grow_increments() -> u32 {
+    20
+}
+
+/// The specimen between two platens.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpecimenEntry {
+    /// Top platen wall name.
+    pub top: String,
+    /// Bottom platen wall name.
+    pub bottom: String,
+    /// Initial cross-section, m^2 (the paper: 1e-4 for the 10 mm cube).
+    pub area: f64,
+}
+
+/// Bonding of touching ball-ball contacts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BondEntry {
+    /// Largest gap that still gets a bond, m (>= 0).
+    #[serde(default)]
+    pub gap_tolerance: f64,
+    /// Force-free state of a new bond: `touching` (spec: `delta_p = 0`, the packing's
+    /// locked-in overlap stays loaded) or `current` (the bond is made force-free at the
+    /// overlap it has now, as a freshly assigned incremental contact model is).
+    #[serde(default)]
+    pub reference: BondReference,
+}
+
+/// Where a new bond carries no force.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BondReference {
+    /// At zero overlap (`delta_p = 0`): locked-in packing forces are kept.
+    #[default]
+    Touching,
+    /// At the overlap of the moment of bonding (`delta_p = delta`): the bonded sample starts
+    /// free of stress; yield still counts the whole overlap.
+    Current,
 }
 
 /// Sets one ball's velocity.
@@ -323,6 +431,8 @@ pub enum TableKind {
     ContactForce,
     /// `time,kinetic_energy,elastic_energy,total_energy`.
     Energy,
+    /// `strain,stress_pa,yielded_contacts,broken_bonds,contacts,...` of the specimen.
+    StressStrain,
 }
 
 impl TableKind {
@@ -331,6 +441,7 @@ impl TableKind {
         match self {
             TableKind::ContactForce => "contact_force",
             TableKind::Energy => "energy",
+            TableKind::StressStrain => "stress_strain",
         }
     }
 }
@@ -369,6 +480,9 @@ pub struct Until {
     /// The unbalanced-force ratio falls to at most this.
     #[serde(default)]
     pub unbalanced_force_ratio: Option<f64>,
+    /// The specimen's axial strain reaches this.
+    #[serde(default)]
+    pub strain: Option<f64>,
 }
 
 /// A scenario and where it came from (relative paths in it are relative to its folder).

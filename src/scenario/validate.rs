@@ -323,6 +323,64 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     if let Some(d) = st.local_damping {
         in_range(&format!("{k}.local_damping"), d, 0.0, 1.0, true)?;
     }
+    if let Some(p) = &st.pack {
+        let kk = format!("{k}.pack");
+        positive(&format!("{kk}.box_edge"), p.box_edge)?;
+        positive(&format!("{kk}.radius_min"), p.radius_min)?;
+        positive(&format!("{kk}.radius_max"), p.radius_max)?;
+        if p.radius_max < p.radius_min {
+            return Err((
+                format!("{kk}.radius_max"),
+                format!("{} is below radius_min {}", p.radius_max, p.radius_min),
+            ));
+        }
+        positive(&format!("{kk}.scale"), p.scale)?;
+        in_range(&format!("{kk}.porosity"), p.porosity, 0.2, 0.9, false)?;
+        in_range(
+            &format!("{kk}.insertion_fraction"),
+            p.insertion_fraction,
+            0.05,
+            1.0,
+            false,
+        )?;
+        if p.radius_max * p.scale * 4.0 > p.box_edge {
+            return Err((
+                format!("{kk}.scale"),
+                "balls this large do not fit the box (2 diameters per edge at least)".into(),
+            ));
+        }
+        if p.candidates == 0 || p.grow_steps == 0 || p.grow_increments == 0 {
+            return Err((
+                kk.to_string(),
+                "candidates, grow_steps and grow_increments must be >= 1".into(),
+            ));
+        }
+        if s.bodies.density.is_none() {
+            return Err((
+                "bodies.density".into(),
+                "missing: packing needs the ball density (kg/m^3)".into(),
+            ));
+        }
+        if s.contact.ball_wall.is_none() {
+            return Err((
+                "contact.ball_wall".into(),
+                "missing section: packing makes walls, so it needs a ball-wall contact model"
+                    .into(),
+            ));
+        }
+    }
+    if let Some(sp) = &st.specimen {
+        positive(&format!("{k}.specimen.area"), sp.area)?;
+    }
+    if let Some(b) = &st.bond {
+        finite(&format!("{k}.bond.gap_tolerance"), b.gap_tolerance)?;
+        if b.gap_tolerance < 0.0 {
+            return Err((
+                format!("{k}.bond.gap_tolerance"),
+                format!("{} must be >= 0", b.gap_tolerance),
+            ));
+        }
+    }
     for (i, r) in st.record.iter().enumerate() {
         if r.every == 0 {
             return Err((format!("{k}.record[{i}].every"), "must be >= 1".into()));
@@ -335,6 +393,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             u.overlap_above.is_some(),
             u.overlap_below.is_some(),
             u.unbalanced_force_ratio.is_some(),
+            u.strain.is_some(),
         ]
         .iter()
         .filter(|x| **x)
@@ -343,7 +402,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             return Err((
                 format!("{k}.until"),
                 format!(
-                    "give exactly one condition (steps, time, overlap_above, overlap_below, unbalanced_force_ratio); found {set}"
+                    "give exactly one condition (steps, time, overlap_above, overlap_below, unbalanced_force_ratio, strain); found {set}"
                 ),
             ));
         }
@@ -355,6 +414,18 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         }
         if let Some(x) = u.overlap_below {
             finite(&format!("{k}.until.overlap_below"), x)?;
+        }
+        if let Some(x) = u.strain {
+            in_range(&format!("{k}.until.strain"), x, -1.0, 1.0, true)?;
+            let defined = s
+                .stages
+                .iter()
+                .take_while(|o| o.name != st.name)
+                .any(|o| o.specimen.is_some())
+                || st.specimen.is_some();
+            if !defined {
+                return Err((format!("{k}.until.strain"), "needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage".into()));
+            }
         }
         if let Some(x) = u.unbalanced_force_ratio {
             positive(&format!("{k}.until.unbalanced_force_ratio"), x)?;

@@ -4,12 +4,18 @@
 //! Elastic-brittle-plastic in compression, written with a plastic overlap `delta_p` so that a
 //! crushed contact keeps its permanent set:
 //! 1. trial `Ft = kn (delta - delta_p)`; unloading and reloading are elastic with `kn`;
-//! 2. first time `delta >= delta_y = eps_y (R1 + R2)`: yielded, `F_y = kn (delta_y - delta_p)`
+//! 2. first time `delta >= delta_y = delta_ref + eps_y (R1 + R2)`: yielded,
+//!    `F_y = kn (delta_y - delta_p)`
 //!    (the elastic force at the yield point, so it does not depend on where a time step
 //!    lands), residual `F_r = RSC F_y`: the brittle drop;
 //! 3. yielded and `Ft > F_r`: plastic flow, `delta_p = delta - F_r / kn`, `Fn = F_r`;
 //! 4. tension: bonded breaks at `Ft < -T_F` (both forces vanish); unbonded `Fn = max(0, Ft)`;
 //! 5. shear as LCB ([`super::shear`]).
+//!
+//! `delta_ref` is the overlap at which the bond was made force-free: 0 for the spec's
+//! reading (a bond made at touching), the bonding-time overlap when a packed sample is bonded
+//! with `reference = "current"` (then `delta_p` starts at `delta_ref` too, and yield counts
+//! the compression since bonding; see docs/reproduction.md for why the paper needs it).
 
 use super::model::CsbParams;
 use super::stiffness::PairSize;
@@ -26,10 +32,11 @@ pub fn normal_force(
     let kn = state.kn;
     let mut trial = kn * (overlap - state.plastic_overlap);
     if !state.has(flags::YIELDED) {
-        let yield_overlap = params.yield_strain * size.length;
+        let yield_overlap = state.reference_overlap + params.yield_strain * size.length;
         if overlap >= yield_overlap {
             state.flags |= flags::YIELDED;
-            state.yield_force = kn * (yield_overlap - state.plastic_overlap);
+            // never negative: plastic overlap never exceeds the yield overlap before yield
+            state.yield_force = (kn * (yield_overlap - state.plastic_overlap)).max(0.0);
         }
     }
     if state.has(flags::YIELDED) {
@@ -151,6 +158,26 @@ mod tests {
         assert!(broke && f == 0.0);
         let (f, _) = normal_force(&p, &mut s, -0.01, size);
         assert_eq!(f, 0.0);
+    }
+
+    #[test]
+    fn a_bond_made_at_an_overlap_is_force_free_there_and_yields_eps_y_later() {
+        let p = paper_check();
+        let size = PairSize::balls(0.5, 0.5);
+        let mut s = ContactState {
+            kn: 20.0,
+            flags: flags::BONDED,
+            plastic_overlap: 0.05,
+            reference_overlap: 0.05,
+            ..Default::default()
+        };
+        let (f, _) = normal_force(&p, &mut s, 0.05, size);
+        assert_eq!(f, 0.0);
+        let (f, _) = normal_force(&p, &mut s, 0.149, size);
+        assert!((f - 1.98).abs() < 1e-12 && !s.has(flags::YIELDED));
+        let (f, _) = normal_force(&p, &mut s, 0.1501, size);
+        assert!(s.has(flags::YIELDED));
+        assert!((s.yield_force - 2.0).abs() < 1e-12 && (f - 0.6).abs() < 1e-12);
     }
 
     #[test]

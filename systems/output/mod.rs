@@ -4,4 +4,5 @@ pub mod atomic;
 pub mod figures;
 pub mod plot;
 pub mod recorders;
+pub mod report;
 pub mod vtk;

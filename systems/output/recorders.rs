@@ -117,6 +117,17 @@ pub fn record_tables(world: &mut World) {
             });
         table.rows.extend(rows);
     }
+    if due(world, TableKind::StressStrain)
+        && let Some(row) = stress_strain_row(world, clock.time)
+    {
+        world
+            .resource_mut::<Recorders>()
+            .tables
+            .entry(TableKind::StressStrain)
+            .or_insert_with(|| Table::new(&STRESS_STRAIN_COLUMNS))
+            .rows
+            .push(row);
+    }
     if due(world, TableKind::Energy) {
         let row = energy_row(world, clock.time);
         let mut rec = world.resource_mut::<Recorders>();
@@ -141,6 +152,37 @@ pub fn record_tables(world: &mut World) {
             ]);
     }
 }
+
+fn stress_strain_row(world: &mut World, time: f64) -> Option<Vec<f64>> {
+    let r = crate::systems::loading::read_specimen(world)?;
+    let m = crate::systems::statistics::measure(world);
+    Some(vec![
+        r.strain,
+        r.stress,
+        m.yielded_contacts as f64,
+        m.broken_bonds as f64,
+        m.active_contacts as f64,
+        time,
+        m.unbalanced_force_ratio,
+        m.kinetic_energy,
+        r.top_force,
+        r.bottom_force,
+    ])
+}
+
+/// Columns of the stress-strain table.
+pub const STRESS_STRAIN_COLUMNS: [&str; 10] = [
+    "strain",
+    "stress_pa",
+    "yielded_contacts",
+    "broken_bonds",
+    "contacts",
+    "time",
+    "unbalanced_force_ratio",
+    "kinetic_energy",
+    "top_force",
+    "bottom_force",
+];
 
 fn contact_force_rows(world: &mut World, time: f64, step: u64) -> Vec<Vec<f64>> {
     let ids: Vec<u32> = {

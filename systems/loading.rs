@@ -1,0 +1,103 @@
+//! Loading of a specimen between two platens (spec Section 7): the axial strain is the
+//! platen displacement over the initial height, the axial stress the mean of the two platen
+//! forces over the initial cross-section.
+
+use bevy_ecs::prelude::*;
+
+use crate::components::*;
+
+/// The specimen under test: its platens and initial dimensions, fixed when loading begins.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct Specimen {
+    /// Top platen (moves).
+    pub top: WallId,
+    /// Bottom platen.
+    pub bottom: WallId,
+    /// Platen gap when loading began, m.
+    pub initial_height: f64,
+    /// Initial cross-section, m^2.
+    pub area: f64,
+}
+
+/// One reading of the specimen.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SpecimenReading {
+    /// Axial strain (compression positive).
+    pub strain: f64,
+    /// Axial stress, Pa (compression positive).
+    pub stress: f64,
+    /// Force on the top platen along its normal, N (compression positive).
+    pub top_force: f64,
+    /// Force on the bottom platen along its normal, N.
+    pub bottom_force: f64,
+}
+
+fn platen(world: &mut World, id: WallId) -> Option<(WallPlane, WallForce)> {
+    let mut q = world.query_filtered::<(&WallId, &WallPlane, &WallForce), With<Wall>>();
+    q.iter(world)
+        .find(|(w, _, _)| **w == id)
+        .map(|(_, p, f)| (*p, *f))
+}
+
+/// The platen gap measured along the bottom platen's normal, m.
+pub fn platen_gap(world: &mut World, top: WallId, bottom: WallId) -> Option<f64> {
+    let (t, _) = platen(world, top)?;
+    let (b, _) = platen(world, bottom)?;
+    Some((t.point - b.point).dot(b.normal))
+}
+
+/// Reads strain and stress of the specimen now (forces as of the last accumulation).
+pub fn read_specimen(world: &mut World) -> Option<SpecimenReading> {
+    let spec = world.get_resource::<Specimen>()?.clone();
+    let (tp, tf) = platen(world, spec.top)?;
+    let (bp, bf) = platen(world, spec.bottom)?;
+    let gap = (tp.point - bp.point).dot(bp.normal);
+    // balls push a platen against its normal: compression = -F . n
+    let top_force = -tf.0.dot(tp.normal);
+    let bottom_force = -bf.0.dot(bp.normal);
+    Some(SpecimenReading {
+        strain: (spec.initial_height - gap) / spec.initial_height,
+        stress: 0.5 * (top_force + bottom_force) / spec.area,
+        top_force,
+        bottom_force,
+    })
+}
+
+/// Sets the specimen from two platens by name; returns an error message if one is missing.
+pub fn define_specimen(
+    world: &mut World,
+    top: &str,
+    bottom: &str,
+    area: f64,
+) -> Result<(), String> {
+    let find = |world: &mut World, name: &str| -> Result<WallId, String> {
+        let mut q = world.query_filtered::<(&WallId, &WallName), With<Wall>>();
+        q.iter(world)
+            .find(|(_, n)| n.0 == name)
+            .map(|(id, _)| *id)
+            .ok_or_else(|| format!("no wall named `{name}`"))
+    };
+    let top = find(world, top)?;
+    let bottom = find(world, bottom)?;
+    let h = platen_gap(world, top, bottom).ok_or("platens not found")?;
+    if h <= 0.0 {
+        return Err(format!(
+            "the platens are {h} m apart: the top one must be above the bottom one"
+        ));
+    }
+    world.insert_resource(Specimen {
+        top,
+        bottom,
+        initial_height: h,
+        area,
+    });
+    Ok(())
+}
+
+/// Marks every ball's current position as the reference for displacements.
+pub fn set_reference_positions(world: &mut World) {
+    let mut q = world.query_filtered::<(&Position, &mut ReferencePosition), With<Ball>>();
+    for (p, mut r) in q.iter_mut(world) {
+        r.0 = p.0;
+    }
+}
