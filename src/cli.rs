@@ -37,12 +37,57 @@ pub enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run a scenario over a grid of parameter values (one folder per point, sweep.csv).
+    Sweep {
+        /// The scenario (TOML).
+        scenario: PathBuf,
+        /// A swept key and its values: `key=v1,v2,...` (repeat for a grid).
+        #[arg(long = "param", value_name = "KEY=V1,V2", required = true)]
+        params: Vec<String>,
+        /// Fixed overrides applied to every point.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output folder (default: out/<scenario name>_sweep).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Points run at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Time fixed scenes and print `key=value` figures.
+    Bench {
+        /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction).
+        #[arg(long, default_value = "core")]
+        scene: String,
+        /// Thread counts to time (default: 1 and 2).
+        #[arg(long)]
+        threads: Vec<usize>,
+        /// Timed steps.
+        #[arg(long, default_value_t = 1000)]
+        steps: u64,
+    },
 }
 
 /// Parses the arguments and runs; errors go to stderr with a non-zero exit.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Sweep {
+            scenario,
+            params,
+            set,
+            out,
+            jobs,
+            quiet,
+        } => sweep(&scenario, &params, &set, out, jobs, quiet),
+        Command::Bench {
+            scene,
+            threads,
+            steps,
+        } => bench(&scene, &threads, steps),
         Command::Run {
             scenario,
             out,
@@ -89,5 +134,114 @@ pub fn main() -> ExitCode {
                 }
             }
         }
+    }
+}
+
+fn bench(scene: &str, threads: &[usize], steps: u64) -> ExitCode {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let threads: Vec<usize> = if threads.is_empty() {
+        vec![1, 2]
+    } else {
+        threads.to_vec()
+    };
+    if scene != "core" {
+        eprintln!("error: unknown scene `{scene}`; scenes: core");
+        return ExitCode::from(2);
+    }
+    for &n in &threads {
+        let pool = match rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build()
+        {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        for (label, shear, rotation) in [("frictionless", false, false), ("friction", true, true)] {
+            let result = pool.install(|| {
+                let mut sim = crate::bench::core_scene(root, shear, rotation)?;
+                crate::bench::time_scene(&mut sim, 200, steps)
+            });
+            match result {
+                Ok(t) => crate::bench::print(&format!("csbdem_core_{label}_t{n}"), &t),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+fn sweep(
+    scenario_path: &std::path::Path,
+    params: &[String],
+    set: &[String],
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    quiet: bool,
+) -> ExitCode {
+    let params: Result<Vec<_>, _> = params
+        .iter()
+        .map(|p| crate::sweep::parse_param(p))
+        .collect();
+    let params = match params {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let name = match scenario::load(scenario_path, set) {
+        Ok(l) => l.name(),
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let out = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_sweep")));
+    let jobs = jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    if let Err(e) = std::fs::create_dir_all(&out) {
+        eprintln!("error: cannot create {}: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    let results = match crate::sweep::run(scenario_path, set, &params, &out, jobs, quiet) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Err(e) = crate::sweep::write_outputs(&out, &params, &results) {
+        eprintln!(
+            "error: cannot write the sweep outputs in {}: {e}",
+            out.display()
+        );
+        return ExitCode::FAILURE;
+    }
+    let failed = results.iter().filter(|r| r.outcome.is_err()).count();
+    for r in results.iter().filter(|r| r.outcome.is_err()) {
+        if let Err(e) = &r.outcome {
+            eprintln!("point {:?} failed: {e}", r.point.assignments);
+        }
+    }
+    if !quiet {
+        println!(
+            "{} points, {failed} failed; {}",
+            results.len(),
+            out.join("sweep.csv").display()
+        );
+    }
+    if failed > 0 {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
     }
 }

@@ -18,6 +18,8 @@ pub mod systems;
 
 pub use simulation::{BallSpec, Plugin, Simulation, StepSystems, WallSpec};
 pub mod analysis;
+pub mod bench;
 pub mod cli;
 pub mod runner;
 pub mod scenario;
+pub mod sweep;

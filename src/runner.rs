@@ -151,9 +151,13 @@ fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result
     let s = &loaded.scenario;
     let file = loaded.path.display().to_string();
     let started = Instant::now();
-    let mut sim = build::simulation(s);
+    let mut sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
     let (stages, failure) = run_protocol(&mut sim, s, &file, opts.quiet, |sim, stages| {
         let index = stages.len() - 1;
+        if let Some(name) = &s.stages[index].save_sample {
+            let path = opts.out_dir.join(name);
+            crate::sample::save(sim, &path).map_err(|e| RunError::Io(e.to_string()))?;
+        }
         if s.stages[index]
             .until
             .as_ref()

@@ -174,6 +174,48 @@ pub fn simulation(s: &Scenario) -> Simulation {
     sim
 }
 
+/// Builds the simulation of a loaded scenario, starting from its sample or `x y z r` file if
+/// it names one (relative to the scenario's folder). Errors name the key and the file.
+pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioError> {
+    let s = &loaded.scenario;
+    let file = loaded.path.display().to_string();
+    let base = loaded.path.parent().unwrap_or(std::path::Path::new("."));
+    let mut sim = simulation(s);
+    if let Some(rel) = &s.bodies.sample {
+        let path = base.join(rel);
+        let state = crate::sample::load(&path)
+            .map_err(|e| ScenarioError::new(&file, "bodies.sample", e.to_string()))?;
+        crate::sample::restore(&mut sim, &state);
+        // the scenario's own settings win over the file's for what the scenario states
+        sim.world
+            .insert_resource(crate::rng::SimRng::seeded(s.seed));
+        let mut models = *sim.world.resource::<ContactModels>();
+        apply_contact_section(&s.contact, &mut models);
+        sim.world.insert_resource(models);
+        sim.world
+            .insert_resource(features(&models, s.motion.rotation));
+        set_skin_from_balls(&mut sim, s.motion.skin);
+    } else if let Some(rel) = &s.bodies.xyzr {
+        let path = base.join(rel);
+        let balls = crate::sample::read_xyzr(&path)
+            .map_err(|e| ScenarioError::new(&file, "bodies.xyzr", e.to_string()))?;
+        let density = s.bodies.density.unwrap_or(1.0);
+        sim.spawn_balls(
+            crate::bench::spatial_order(balls)
+                .into_iter()
+                .map(|(p, r)| BallSpec {
+                    position: p,
+                    radius: r,
+                    density,
+                    velocity: DVec3::ZERO,
+                    motion: BallMotion::Free,
+                }),
+        );
+        set_skin_from_balls(&mut sim, s.motion.skin);
+    }
+    Ok(sim)
+}
+
 /// Sets the neighbour skin from the balls present (skin factor x mean radius).
 pub fn set_skin_from_balls(sim: &mut Simulation, skin_factor: f64) {
     let mut q = sim.world.query_filtered::<&Radius, With<Ball>>();

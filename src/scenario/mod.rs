@@ -59,6 +59,13 @@ pub struct Bodies {
     /// Walls listed one by one.
     #[serde(default)]
     pub walls: Vec<WallEntry>,
+    /// A sample file (relative to this scenario) to start from: its balls, walls, contacts
+    /// with their history, clock and generator state.
+    #[serde(default)]
+    pub sample: Option<String>,
+    /// A plain `x y z r` packing (relative to this scenario) to start from.
+    #[serde(default)]
+    pub xyzr: Option<String>,
 }
 
 /// One ball.
@@ -293,6 +300,9 @@ pub struct Stage {
     /// Bond the touching ball-ball contacts (after any model switch of this stage).
     #[serde(default)]
     pub bond: Option<BondEntry>,
+    /// Write the complete state to this sample file (in the output folder) when the stage ends.
+    #[serde(default)]
+    pub save_sample: Option<String>,
     /// Tables to record in this stage.
     #[serde(default)]
     pub record: Vec<RecordEntry>,

@@ -57,6 +57,23 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
     if let Some(d) = s.bodies.density {
         positive("bodies.density", d)?;
     }
+    let sources = [
+        !s.bodies.balls.is_empty(),
+        s.bodies.sample.is_some(),
+        s.bodies.xyzr.is_some(),
+    ];
+    if sources.iter().filter(|x| **x).count() > 1 {
+        return Err((
+            "bodies".into(),
+            "give one source of balls: `balls`, `sample` or `xyzr`".into(),
+        ));
+    }
+    if s.bodies.xyzr.is_some() && s.bodies.density.is_none() {
+        return Err((
+            "bodies.density".into(),
+            "missing: balls read from `xyzr` need a density (kg/m^3)".into(),
+        ));
+    }
     if !s.bodies.balls.is_empty() && s.bodies.density.is_none() {
         return Err((
             "bodies.density".into(),
@@ -371,6 +388,14 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     }
     if let Some(sp) = &st.specimen {
         positive(&format!("{k}.specimen.area"), sp.area)?;
+    }
+    if let Some(f) = &st.save_sample
+        && (f.is_empty() || f.contains('/') || f.contains('\\'))
+    {
+        return Err((
+            format!("{k}.save_sample"),
+            format!("`{f}`: give a plain file name; it is written in the output folder"),
+        ));
     }
     if let Some(b) = &st.bond {
         finite(&format!("{k}.bond.gap_tolerance"), b.gap_tolerance)?;

@@ -223,7 +223,12 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     let a = ends.a as usize;
     let xa = balls.position[a].0;
     let ra = balls.radius[a].0;
-    let va = balls.velocity[a].0;
+    // velocities matter only to shear and dashpots
+    let va = if SHEAR || VISCOUS {
+        balls.velocity[a].0
+    } else {
+        DVec3::ZERO
+    };
     let wa = if ROTATION {
         balls.angular_velocity[a].0
     } else {
@@ -231,7 +236,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     };
     let (kin, size, b_mass): (Kinematics, PairSize, f64) = if ends.is_wall() {
         let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-            clear(state, fs, force, moments);
+            clear::<SHEAR, ROTATION>(state, fs, force, moments);
             return;
         };
         (
@@ -254,7 +259,11 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
                 ra,
                 rb,
                 va,
-                balls.velocity[b].0,
+                if SHEAR || VISCOUS {
+                    balls.velocity[b].0
+                } else {
+                    DVec3::ZERO
+                },
                 wa,
                 wb,
             ),
@@ -264,7 +273,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     };
     state.overlap = kin.overlap;
     if kin.overlap < 0.0 && !state.has(flags::BONDED) {
-        clear(state, fs, force, moments);
+        clear::<SHEAR, ROTATION>(state, fs, force, moments);
         return;
     }
     let model = models.get(state.group);
@@ -320,14 +329,19 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 }
 
 #[inline(always)]
-fn clear(
+fn clear<const SHEAR: bool, const ROTATION: bool>(
     state: &mut ContactState,
     fs: &mut DVec3,
     force: &mut DVec3,
     moments: &mut ContactMoments,
 ) {
+    // a separated contact carries nothing; only the columns the scene uses are touched
     state.normal_force = 0.0;
-    *fs = DVec3::ZERO;
     *force = DVec3::ZERO;
-    *moments = ContactMoments::default();
+    if SHEAR {
+        *fs = DVec3::ZERO;
+    }
+    if ROTATION {
+        *moments = ContactMoments::default();
+    }
 }

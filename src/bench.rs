@@ -1,0 +1,244 @@
+//! `csbdem bench`: fixed scenes timed on this machine, printed one `key=value` a line.
+//!
+//! The figures are wall-clock and noisy; compare ratios measured in one run. Each scene also
+//! prints a checksum of the final state so that a speed-up that changes results shows.
+
+use std::path::Path;
+use std::time::Instant;
+
+use bevy_ecs::prelude::*;
+use glam::DVec3;
+
+use crate::components::*;
+use crate::resources::{LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
+use crate::simulation::{BallSpec, Simulation, WallSpec};
+use crate::systems::DemPlugins;
+use crate::systems::contact::model::{ContactModel, ContactModels, LinearParams};
+use crate::systems::contact::stiffness::StiffnessRule;
+use crate::systems::packing::box_walls;
+
+/// The shipped 33,000-ball packing (x y z r), relative to the crate root.
+pub const PEER_PACKING: &str = "assets/lammps_packing_33k.xyzr";
+
+/// Balls of the packing file in spatial (cell) order, with their file index as id.
+pub fn packing_in_spatial_order(path: &Path) -> Result<Vec<(DVec3, f64)>, String> {
+    let balls = crate::sample::read_xyzr(path).map_err(|e| e.to_string())?;
+    Ok(spatial_order(balls))
+}
+
+/// Sorts balls by a cell grid (z, y, x) of cell edge one mean diameter: neighbours end up
+/// close in memory, which the force kernel's gathers need.
+pub fn spatial_order(mut balls: Vec<(DVec3, f64)>) -> Vec<(DVec3, f64)> {
+    if balls.is_empty() {
+        return balls;
+    }
+    let d = 2.0 * balls.iter().map(|b| b.1).sum::<f64>() / balls.len() as f64;
+    let lo = balls
+        .iter()
+        .fold(DVec3::splat(f64::INFINITY), |m, b| m.min(b.0));
+    let key = |p: DVec3| {
+        let c = ((p - lo) / d).floor();
+        (c.z as i64, c.y as i64, c.x as i64)
+    };
+    balls.sort_by_key(|b| key(b.0));
+    balls
+}
+
+/// Timings of one scene at one thread count.
+#[derive(Clone, Debug, Default)]
+pub struct Timing {
+    /// Balls.
+    pub balls: usize,
+    /// Touching contacts at the end.
+    pub contacts: usize,
+    /// Listed pairs (Verlet list) at the end.
+    pub pairs: usize,
+    /// Whole step, ns per ball per step.
+    pub ns_per_particle_step: f64,
+    /// Whole step, ns per touching contact per step.
+    pub ns_per_contact_step: f64,
+    /// Force kernel + accumulation + integration only, ns per listed pair per step.
+    pub core_ns_per_pair_step: f64,
+    /// Per-system ns per listed pair per step: (name, value).
+    pub systems: Vec<(&'static str, f64)>,
+    /// Neighbour-list rebuilds during the timed steps.
+    pub rebuilds: u64,
+    /// Checksum of positions and velocities at the end.
+    pub checksum: u64,
+}
+
+/// FNV-1a over the bits of every ball's position and velocity, in id order.
+pub fn state_checksum(world: &mut World) -> u64 {
+    let mut q = world.query::<(&BallId, &Position, &Velocity)>();
+    let mut rows: Vec<(u32, DVec3, DVec3)> =
+        q.iter(world).map(|(i, p, v)| (i.0, p.0, v.0)).collect();
+    rows.sort_by_key(|r| r.0);
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for (_, p, v) in rows {
+        for x in [p.x, p.y, p.z, v.x, v.y, v.z] {
+            for b in x.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
+/// The core scene: the shipped packing in a closed box, linear contacts (kn 3e4 N/m),
+/// density 2500, auto time step; `shear` and `rotation` switch those parts of the model on.
+pub fn core_scene(root: &Path, shear: bool, rotation: bool) -> Result<Simulation, String> {
+    let balls = packing_in_spatial_order(&root.join(PEER_PACKING))?;
+    let model = ContactModel::Linear(LinearParams {
+        stiffness: StiffnessRule::Direct {
+            kn: 3.0e4,
+            ks: 1.5e4,
+        },
+        friction: if shear { 0.5 } else { 0.0 },
+    });
+    let models = ContactModels {
+        ball_ball: model,
+        ball_wall: model,
+        viscous: None,
+    };
+    let mut sim = Simulation::new();
+    sim.world.insert_resource(TimeStep {
+        dt: 1e-7,
+        rule: TimeStepRule::Fixed(1e-7),
+        critical: f64::INFINITY,
+    });
+    sim.world.insert_resource(ModelFeatures { shear, rotation });
+    sim.world.insert_resource(LocalDamping(0.7));
+    let mean_r = balls.iter().map(|b| b.1).sum::<f64>() / balls.len().max(1) as f64;
+    sim.add_plugin(DemPlugins {
+        models,
+        skin: 0.2 * mean_r,
+        rotation,
+        measure_every: 1_000_000,
+    });
+    for w in box_walls(0.01) {
+        sim.spawn_wall(w);
+    }
+    sim.spawn_balls(balls.iter().map(|(p, r)| BallSpec {
+        position: *p,
+        radius: *r,
+        density: 2500.0,
+        velocity: DVec3::ZERO,
+        motion: BallMotion::Free,
+    }));
+    // compress a little so the packing carries load: the top wall moves down
+    if let Some(top) = sim.wall_by_name("z+")
+        && let Some(mut v) = sim.world.get_mut::<WallVelocity>(top)
+    {
+        v.0 = DVec3::new(0.0, 0.0, -0.25);
+    }
+    Ok(sim)
+}
+
+fn count_contacts(sim: &mut Simulation) -> (usize, usize) {
+    let mut q = sim.world.query::<&ContactState>();
+    let touching = q.iter(&sim.world).filter(|s| s.overlap >= 0.0).count();
+    (touching, sim.contact_count())
+}
+
+fn rebuilds(sim: &Simulation) -> u64 {
+    sim.world
+        .resource::<crate::systems::broadphase::NeighborList>()
+        .rebuilds
+}
+
+/// Times `steps` steps after `warmup`, then each hot system alone.
+pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timing, String> {
+    sim.step_n(warmup).map_err(|d| d.to_string())?;
+    let r0 = rebuilds(sim);
+    let t = Instant::now();
+    sim.step_n(steps).map_err(|d| d.to_string())?;
+    let total = t.elapsed().as_secs_f64();
+    let checksum = state_checksum(&mut sim.world);
+    let (contacts, pairs) = count_contacts(sim);
+    let balls = sim.ball_count();
+    let mut timing = Timing {
+        balls,
+        contacts,
+        pairs,
+        ns_per_particle_step: total * 1e9 / (steps as f64 * balls as f64),
+        ns_per_contact_step: total * 1e9 / (steps as f64 * contacts.max(1) as f64),
+        rebuilds: rebuilds(sim) - r0,
+        checksum,
+        ..Default::default()
+    };
+    let rotation = sim.world.resource::<ModelFeatures>().rotation;
+    let mut core = 0.0;
+    let reps = steps.clamp(1, 200);
+    let time_one = |name: &'static str, sched: &mut Schedule, sim: &mut Simulation| {
+        sched.run(&mut sim.world);
+        let t = Instant::now();
+        for _ in 0..reps {
+            sched.run(&mut sim.world);
+        }
+        let ns = t.elapsed().as_secs_f64() * 1e9 / (reps as f64 * pairs.max(1) as f64);
+        (name, ns)
+    };
+    use crate::systems::{accumulate, contact, integrate};
+    let mut scheds: Vec<(&'static str, Schedule)> = Vec::new();
+    let mut s = Schedule::default();
+    s.add_systems(contact::force::compute_contact_forces);
+    scheds.push(("force", s));
+    let mut s = Schedule::default();
+    s.add_systems((accumulate::reset_forces, accumulate::accumulate_forces).chain());
+    scheds.push(("accumulate", s));
+    let mut s = Schedule::default();
+    if rotation {
+        s.add_systems(
+            (
+                integrate::integrate_translation,
+                integrate::integrate_rotation,
+            )
+                .chain(),
+        );
+    } else {
+        s.add_systems(integrate::integrate_translation);
+    }
+    scheds.push(("integrate", s));
+    let mut s = Schedule::default();
+    s.add_systems(crate::systems::broadphase::check_displacements);
+    scheds.push(("displacement_check", s));
+    for (name, mut sched) in scheds {
+        let (n, ns) = time_one(name, &mut sched, sim);
+        if n != "displacement_check" {
+            core += ns;
+        }
+        timing.systems.push((n, ns));
+    }
+    timing.core_ns_per_pair_step = core;
+    Ok(timing)
+}
+
+/// Prints a timing as `prefix_key=value` lines.
+pub fn print(prefix: &str, t: &Timing) {
+    println!("{prefix}_balls={}", t.balls);
+    println!("{prefix}_contacts={}", t.contacts);
+    println!("{prefix}_listed_pairs={}", t.pairs);
+    println!(
+        "{prefix}_ns_per_particle_step={:.2}",
+        t.ns_per_particle_step
+    );
+    println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
+    println!(
+        "{prefix}_core_ns_per_pair_step={:.2} (force + accumulation + integration)",
+        t.core_ns_per_pair_step
+    );
+    for (name, ns) in &t.systems {
+        println!("{prefix}_{name}_ns_per_pair_step={ns:.2}");
+    }
+    println!("{prefix}_rebuilds={}", t.rebuilds);
+    println!("{prefix}_checksum={:016x}", t.checksum);
+}
+
+/// Spawns the balls of a wall box for other scenes.
+pub fn spawn_box(sim: &mut Simulation, edge: f64) -> Vec<WallId> {
+    box_walls(edge)
+        .into_iter()
+        .map(|w: WallSpec| sim.spawn_wall(w))
+        .collect()
+}

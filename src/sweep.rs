@@ -1,0 +1,241 @@
+//! `csbdem sweep`: runs a scenario at every point of a parameter grid, several at a time,
+//! one folder per point, and gathers E and yield strength into `sweep.csv` with an overlay
+//! chart of all stress-strain curves (the paper's Fig. 15 studies).
+//!
+//! Each point runs on one thread when several run at once, and every run is deterministic
+//! whatever its thread count, so the grid gives the same numbers however it is scheduled.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use serde_json::Value;
+
+use crate::runner::{self, RunOptions};
+use crate::scenario::{self, LoadedScenario, ScenarioError};
+use crate::systems::output::atomic;
+use crate::systems::output::plot::{LineChart, Series, SeriesStyle};
+
+/// One swept key and its values (as TOML literals).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Param {
+    /// Dotted key path.
+    pub key: String,
+    /// Values, as written.
+    pub values: Vec<String>,
+}
+
+/// Parses `key=v1,v2,...`.
+pub fn parse_param(text: &str) -> Result<Param, String> {
+    let (key, values) = text
+        .split_once('=')
+        .ok_or_else(|| format!("--param `{text}`: expected key=v1,v2,..."))?;
+    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+    if key.trim().is_empty() || values.iter().any(|v| v.is_empty()) {
+        return Err(format!("--param `{text}`: empty key or value"));
+    }
+    Ok(Param {
+        key: key.trim().to_string(),
+        values,
+    })
+}
+
+/// One grid point: its overrides and folder.
+#[derive(Clone, Debug)]
+pub struct Point {
+    /// `key=value` for each swept key.
+    pub assignments: Vec<(String, String)>,
+    /// Output folder.
+    pub dir: PathBuf,
+}
+
+/// Every combination of the values (the last parameter varies fastest).
+pub fn grid(params: &[Param], out: &Path) -> Vec<Point> {
+    let mut points: Vec<Vec<(String, String)>> = vec![Vec::new()];
+    for p in params {
+        points = points
+            .into_iter()
+            .flat_map(|prefix| {
+                p.values.iter().map(move |v| {
+                    let mut a = prefix.clone();
+                    a.push((p.key.clone(), v.clone()));
+                    a
+                })
+            })
+            .collect();
+    }
+    points
+        .into_iter()
+        .enumerate()
+        .map(|(i, assignments)| {
+            let label: Vec<String> = assignments
+                .iter()
+                .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
+                .collect();
+            let dir = out.join(format!("point_{i:02}_{}", label.join("_")));
+            Point { assignments, dir }
+        })
+        .collect()
+}
+
+/// What one point gave.
+#[derive(Clone, Debug)]
+pub struct PointResult {
+    /// The point.
+    pub point: Point,
+    /// Its summary, or the error that stopped it.
+    pub outcome: Result<Value, String>,
+}
+
+/// Loads every point first (so a bad value stops the sweep before anything runs), then runs
+/// them `jobs` at a time.
+pub fn run(
+    scenario_path: &Path,
+    base_overrides: &[String],
+    params: &[Param],
+    out: &Path,
+    jobs: usize,
+    quiet: bool,
+) -> Result<Vec<PointResult>, ScenarioError> {
+    let points = grid(params, out);
+    let mut loaded: Vec<LoadedScenario> = Vec::new();
+    for p in &points {
+        let mut o = base_overrides.to_vec();
+        o.extend(p.assignments.iter().map(|(k, v)| format!("{k}={v}")));
+        loaded.push(scenario::load(scenario_path, &o)?);
+    }
+    let jobs = jobs.max(1).min(points.len().max(1));
+    let threads_per_run = (std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+        / jobs)
+        .max(1);
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<PointResult>>> = Mutex::new(vec![None; points.len()]);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= points.len() {
+                        break;
+                    }
+                    let opts = RunOptions {
+                        out_dir: points[i].dir.clone(),
+                        threads: Some(threads_per_run),
+                        quiet: true,
+                    };
+                    if !quiet {
+                        eprintln!("sweep: point {i} {:?}", points[i].assignments);
+                    }
+                    let outcome = runner::run(&loaded[i], &opts).map_err(|e| e.to_string());
+                    if let Ok(mut r) = results.lock() {
+                        r[i] = Some(PointResult {
+                            point: points[i].clone(),
+                            outcome,
+                        });
+                    }
+                }
+            });
+        }
+    });
+    let results = results.into_inner().unwrap_or_default();
+    Ok(results.into_iter().flatten().collect())
+}
+
+/// Writes `sweep.csv` and the overlay chart `sweep.png`.
+pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> std::io::Result<()> {
+    let mut csv = String::from("point,");
+    for p in params {
+        csv.push_str(&p.key);
+        csv.push(',');
+    }
+    csv.push_str(
+        "elastic_modulus_pa,yield_strength_pa,peak_stress_pa,balls,wall_seconds,completed,folder\n",
+    );
+    let mut chart = LineChart::new(
+        "Parameter study: stress-strain curves",
+        "axial strain",
+        "axial stress (MPa)",
+    );
+    for (i, r) in results.iter().enumerate() {
+        csv.push_str(&format!("{i},"));
+        for (_, v) in &r.point.assignments {
+            csv.push_str(v);
+            csv.push(',');
+        }
+        let num = |s: &Value, k: &str| {
+            s.get(k)
+                .and_then(|v| v.as_f64())
+                .map(|x| format!("{x:?}"))
+                .unwrap_or_default()
+        };
+        match &r.outcome {
+            Ok(s) => csv.push_str(&format!(
+                "{},{},{},{},{},{},",
+                num(s, "elastic_modulus_pa"),
+                num(s, "yield_strength_pa"),
+                num(s, "peak_stress_pa"),
+                num(s, "balls"),
+                num(s, "wall_seconds"),
+                true
+            )),
+            Err(_) => csv.push_str(",,,,,false,"),
+        }
+        csv.push_str(&r.point.dir.display().to_string());
+        csv.push('\n');
+        if let Some(curve) = read_curve(&r.point.dir.join("stress_strain.csv")) {
+            let label: Vec<String> = r
+                .point
+                .assignments
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            chart.series.push(Series::new(
+                label.join(", "),
+                curve.into_iter().map(|(e, s)| (e, s * 1e-6)).collect(),
+                SeriesStyle::Line,
+            ));
+        }
+    }
+    atomic::write(&out.join("sweep.csv"), csv.as_bytes())?;
+    chart
+        .render_png(&out.join("sweep.png"))
+        .map_err(|e| std::io::Error::other(e.to_string()))
+}
+
+/// `(strain, stress)` pairs of a stress-strain CSV written by a run.
+pub fn read_curve(path: &Path) -> Option<Vec<(f64, f64)>> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    let ie = header.iter().position(|c| *c == "strain")?;
+    let is = header.iter().position(|c| *c == "stress_pa")?;
+    Some(
+        lines
+            .filter_map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                Some((f.get(ie)?.parse().ok()?, f.get(is)?.parse().ok()?))
+            })
+            .collect(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grid_is_the_cartesian_product() {
+        let ps = vec![
+            parse_param("contact.ball_ball.rsc=0,0.1").unwrap(),
+            parse_param("seed=1,2,3").unwrap(),
+        ];
+        let g = grid(&ps, Path::new("o"));
+        assert_eq!(g.len(), 6);
+        assert_eq!(g[1].assignments[1], ("seed".to_string(), "2".to_string()));
+        assert!(g[5].dir.ends_with("point_05_rsc=0.1_seed=3"));
+        assert!(parse_param("novalues").is_err());
+        assert!(parse_param("k=1,,2").is_err());
+    }
+}
