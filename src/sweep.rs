@@ -27,10 +27,27 @@ pub struct Param {
 
 /// Parses `key=v1,v2,...`.
 pub fn parse_param(text: &str) -> Result<Param, String> {
-    let (key, values) = text
+    let (key, raw) = text
         .split_once('=')
         .ok_or_else(|| format!("--param `{text}`: expected key=v1,v2,..."))?;
-    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
+    // split on commas outside brackets and quotes, so array values like [0,0,-1] stay whole
+    let mut values = Vec::new();
+    let (mut depth, mut quoted, mut cur) = (0i32, false, String::new());
+    for ch in raw.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            '[' | '{' if !quoted => depth += 1,
+            ']' | '}' if !quoted => depth -= 1,
+            ',' if depth == 0 && !quoted => {
+                values.push(cur.trim().to_string());
+                cur = String::new();
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(ch);
+    }
+    values.push(cur.trim().to_string());
     if key.trim().is_empty() || values.iter().any(|v| v.is_empty()) {
         return Err(format!("--param `{text}`: empty key or value"));
     }
@@ -237,5 +254,7 @@ mod tests {
         assert!(g[5].dir.ends_with("point_05_rsc=0.1_seed=3"));
         assert!(parse_param("novalues").is_err());
         assert!(parse_param("k=1,,2").is_err());
+        let v = parse_param("a.b=[0,0,-1],[0, 0, -2]").unwrap();
+        assert_eq!(v.values, vec!["[0,0,-1]".to_string(), "[0, 0, -2]".to_string()]);
     }
 }

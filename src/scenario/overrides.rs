@@ -15,95 +15,63 @@ pub fn apply(root: &mut toml::Table, assignment: &str) -> Result<(), (String, St
         ));
     };
     let path = path.trim();
-    let value = parse_value(raw.trim());
     let segments: Vec<&str> = path.split('.').collect();
     if segments.iter().any(|s| s.is_empty()) {
         return Err((path.to_string(), "empty segment in the key path".into()));
     }
-    let mut table = root;
-    for (depth, seg) in segments.iter().enumerate() {
-        let last = depth + 1 == segments.len();
-        if last {
-            table.insert((*seg).to_string(), value);
-            return Ok(());
-        }
-        let entry = table
-            .entry((*seg).to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        table = match entry {
-            toml::Value::Table(t) => t,
-            toml::Value::Array(items) => {
-                let next = segments[depth + 1];
-                let idx = match next.parse::<usize>() {
-                    Ok(i) => Some(i),
-                    Err(_) => items
-                        .iter()
-                        .position(|it| it.get("name").and_then(|n| n.as_str()) == Some(next)),
-                };
-                let Some(i) = idx.filter(|i| *i < items.len()) else {
-                    return Err((
-                        segments[..=depth + 1].join("."),
-                        format!(
-                            "no element `{next}` in `{seg}` (it has {} entries)",
-                            items.len()
-                        ),
-                    ));
-                };
-                if depth + 2 == segments.len() {
-                    items[i] = value;
-                    return Ok(());
-                }
-                // skip the index segment
-                return apply_in(
-                    &mut items[i],
-                    &segments[depth + 2..],
-                    value,
-                    &segments[..=depth + 1],
-                );
-            }
-            _ => {
-                return Err((
-                    segments[..=depth].join("."),
-                    "is a value, not a table: cannot set a key inside it".into(),
-                ));
-            }
-        };
+    let mut node = toml::Value::Table(std::mem::take(root));
+    let result = set(&mut node, &segments, parse_value(raw.trim()), 0);
+    if let toml::Value::Table(t) = node {
+        *root = t;
     }
-    Ok(())
+    result
 }
 
-fn apply_in(
+/// Sets `segments[depth..]` below `node`.
+fn set(
     node: &mut toml::Value,
-    rest: &[&str],
+    segments: &[&str],
     value: toml::Value,
-    done: &[&str],
+    depth: usize,
 ) -> Result<(), (String, String)> {
-    let toml::Value::Table(t) = node else {
-        return Err((done.join("."), "is not a table".into()));
-    };
-    let joined = rest.join(".");
-    let mut sub = std::mem::take(t);
-    let res = apply(&mut sub, &format!("{joined}=__placeholder__"));
-    *t = sub;
-    res.map_err(|(k, m)| (format!("{}.{}", done.join("."), k), m))?;
-    // replace the placeholder with the real value
-    let mut cur = t;
-    for (i, seg) in rest.iter().enumerate() {
-        if i + 1 == rest.len() {
-            cur.insert((*seg).to_string(), value);
-            return Ok(());
-        }
-        match cur.get_mut(*seg) {
-            Some(toml::Value::Table(next)) => cur = next,
-            _ => {
-                return Err((
-                    format!("{}.{}", done.join("."), joined),
-                    "cannot set".into(),
-                ));
+    let seg = segments[depth];
+    let last = depth + 1 == segments.len();
+    let here = || segments[..=depth].join(".");
+    match node {
+        toml::Value::Table(t) => {
+            if last {
+                t.insert(seg.to_string(), value);
+                return Ok(());
             }
+            let child = t
+                .entry(seg.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            set(child, segments, value, depth + 1)
         }
+        toml::Value::Array(items) => {
+            let index = match seg.parse::<usize>() {
+                Ok(i) => Some(i),
+                Err(_) => items
+                    .iter()
+                    .position(|it| it.get("name").and_then(|n| n.as_str()) == Some(seg)),
+            };
+            let Some(i) = index.filter(|i| *i < items.len()) else {
+                return Err((
+                    here(),
+                    format!("no element `{seg}` here (there are {} entries)", items.len()),
+                ));
+            };
+            if last {
+                items[i] = value;
+                return Ok(());
+            }
+            set(&mut items[i], segments, value, depth + 1)
+        }
+        _ => Err((
+            segments[..depth].join("."),
+            "is a value, not a table: cannot set a key inside it".into(),
+        )),
     }
-    Ok(())
 }
 
 fn parse_value(raw: &str) -> toml::Value {
