@@ -329,6 +329,9 @@ fn write_outputs(
             files.push(png);
         }
     }
+    files.extend(
+        crate::systems::output::microstructure::write(&mut sim.world, dir).map_err(RunError::Io)?,
+    );
     let summary = summary(
         sim,
         &loaded.scenario,

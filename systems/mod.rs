@@ -8,6 +8,7 @@ pub mod broadphase;
 pub mod contact;
 pub mod integrate;
 pub mod loading;
+pub mod microstructure;
 pub mod output;
 pub mod packing;
 pub mod statistics;

@@ -149,6 +149,7 @@ pub fn simulation(s: &Scenario) -> Simulation {
         measure_every: s.motion.measure_every,
     });
     sim.add_plugin(RecorderPlugin);
+    sim.add_plugin(crate::systems::microstructure::MicrostructurePlugin);
     sim.world.init_resource::<Report>();
     let density = s.bodies.density.unwrap_or(1.0);
     sim.spawn_balls(s.bodies.balls.iter().map(|b| BallSpec {
@@ -281,6 +282,7 @@ pub fn apply_stage_start(
     for r in &st.record {
         rec.active.insert(r.table, r.every);
     }
+    crate::systems::microstructure::begin_stage(&mut sim.world, &st.name, st.snapshots.as_ref());
     Ok(())
 }
 

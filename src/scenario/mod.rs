@@ -296,6 +296,9 @@ pub struct Stage {
     /// Tables to record in this stage.
     #[serde(default)]
     pub record: Vec<RecordEntry>,
+    /// Microstructure snapshots (fabric, yielded layers, bulge, VTK) at chosen strains.
+    #[serde(default)]
+    pub snapshots: Option<SnapshotsEntry>,
     /// End condition; a stage without one only applies its actions.
     #[serde(default)]
     pub until: Option<Until>,
@@ -444,6 +447,32 @@ impl TableKind {
             TableKind::StressStrain => "stress_strain",
         }
     }
+}
+
+/// Microstructure snapshots of a loading stage (paper Fig. 17, 18): one at the stage start
+/// ("before loading") and one when the specimen strain first reaches each listed value.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SnapshotsEntry {
+    /// Specimen strains to snapshot at, strictly increasing.
+    #[serde(default)]
+    pub strains: Vec<f64>,
+    /// Horizontal layers of the specimen for yielded contacts and the bulge profile.
+    #[serde(default = "default_snapshot_layers")]
+    pub layers: u32,
+    /// Write a ParaView pair (balls, contacts) per snapshot under `vtk/`.
+    #[serde(default = "yes")]
+    pub vtk: bool,
+    /// Also write a ParaView frame every this many steps of the stage.
+    #[serde(default)]
+    pub vtk_every: Option<u64>,
+}
+
+fn default_snapshot_layers() -> u32 {
+    20
+}
+fn yes() -> bool {
+    true
 }
 
 /// Records a table every `every` steps.

@@ -386,6 +386,9 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             return Err((format!("{k}.record[{i}].every"), "must be >= 1".into()));
         }
     }
+    if let Some(sn) = &st.snapshots {
+        snapshots(sn, &format!("{k}.snapshots"), st, s)?;
+    }
     if let Some(u) = &st.until {
         let set = [
             u.steps.is_some(),
@@ -417,13 +420,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         }
         if let Some(x) = u.strain {
             in_range(&format!("{k}.until.strain"), x, -1.0, 1.0, true)?;
-            let defined = s
-                .stages
-                .iter()
-                .take_while(|o| o.name != st.name)
-                .any(|o| o.specimen.is_some())
-                || st.specimen.is_some();
-            if !defined {
+            if !specimen_defined(st, s) {
                 return Err((format!("{k}.until.strain"), "needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage".into()));
             }
         }
@@ -433,6 +430,47 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     }
     if st.max_steps == Some(0) {
         return Err((format!("{k}.max_steps"), "must be >= 1".into()));
+    }
+    Ok(())
+}
+
+/// Whether this stage or an earlier one defines the specimen.
+fn specimen_defined(st: &Stage, s: &Scenario) -> bool {
+    s.stages
+        .iter()
+        .take_while(|o| o.name != st.name)
+        .any(|o| o.specimen.is_some())
+        || st.specimen.is_some()
+}
+
+fn snapshots(sn: &SnapshotsEntry, k: &str, st: &Stage, s: &Scenario) -> Result<(), Failure> {
+    for (i, e) in sn.strains.iter().enumerate() {
+        in_range(&format!("{k}.strains[{i}]"), *e, -1.0, 1.0, true)?;
+        if i > 0 && *e <= sn.strains[i - 1] {
+            return Err((
+                format!("{k}.strains[{i}]"),
+                format!(
+                    "{e} does not exceed the strain before it ({}): list strains in increasing order",
+                    sn.strains[i - 1]
+                ),
+            ));
+        }
+    }
+    if !(1..=10_000).contains(&sn.layers) {
+        return Err((
+            format!("{k}.layers"),
+            format!("{} is outside the allowed range [1, 10000]", sn.layers),
+        ));
+    }
+    if sn.vtk_every == Some(0) {
+        return Err((format!("{k}.vtk_every"), "must be >= 1".into()));
+    }
+    if !specimen_defined(st, s) {
+        return Err((
+            k.to_string(),
+            "needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage"
+                .into(),
+        ));
     }
     Ok(())
 }

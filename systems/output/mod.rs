@@ -2,6 +2,7 @@
 
 pub mod atomic;
 pub mod figures;
+pub mod microstructure;
 pub mod plot;
 pub mod recorders;
 pub mod report;
