@@ -136,7 +136,7 @@ pub fn core_scene(root: &Path, shear: bool, rotation: bool) -> Result<Simulation
 }
 
 fn count_contacts(sim: &mut Simulation) -> (usize, usize) {
-    let mut q = sim.world.query::<&ContactState>();
+    let mut q = sim.world.query::<&ContactReading>();
     let touching = q.iter(&sim.world).filter(|s| s.overlap >= 0.0).count();
     (touching, sim.contact_count())
 }

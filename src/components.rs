@@ -140,6 +140,15 @@ impl ContactEnds {
     pub fn wall(&self) -> u32 {
         self.b & !WALL_BIT
     }
+    /// The contact-model group: ball-wall when body 2 is a wall.
+    #[inline]
+    pub fn group(&self) -> ContactGroup {
+        if self.is_wall() {
+            ContactGroup::BallWall
+        } else {
+            ContactGroup::BallBall
+        }
+    }
 }
 
 /// Which contact-model slot of [`crate::resources::ContactModels`] a contact uses.
@@ -165,19 +174,21 @@ pub mod flags {
     pub const SLIDING: u8 = 8;
 }
 
-/// The per-contact state that every contact law reads and writes.
-///
-/// One struct for all three laws keeps the contact table uniform; the laws interpret it
-/// (spec Section 4). Stiffnesses are resolved when the contact is made (deformability
-/// method, spec Section 3).
+/// Contact stiffnesses, resolved when the contact is made (deformability method, spec
+/// Section 3) and again when a stage switches a group's model.
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct ContactState {
+pub struct ContactStiffness {
     /// Normal stiffness, N/m.
     pub kn: f64,
     /// Shear stiffness, N/m.
     pub ks: f64,
-    /// Normal force after the last update, N, compressive positive.
-    pub normal_force: f64,
+}
+
+/// The law history of a contact: what a bond or a crushed contact remembers (spec
+/// Section 4). Linear contacts never touch it, so frictionless linear scenes do not pay for
+/// reading or writing it.
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ContactState {
     /// CSB plastic overlap `delta_p`, m.
     pub plastic_overlap: f64,
     /// CSB elastic force reached at yield `F_y`, N (0 before yield).
@@ -185,10 +196,6 @@ pub struct ContactState {
     /// Overlap at which the bond was made force-free, m (0 unless bonded with
     /// `reference = "current"`); CSB yield counts the overlap beyond it.
     pub reference_overlap: f64,
-    /// Overlap at the last update, m (negative: a gap).
-    pub overlap: f64,
-    /// Which contact-model slot applies.
-    pub group: ContactGroup,
     /// [`flags`] bits.
     pub flags: u8,
 }
@@ -199,6 +206,15 @@ impl ContactState {
     pub fn has(&self, flag: u8) -> bool {
         self.flags & flag != 0
     }
+}
+
+/// What the last force evaluation found, for statistics and outputs (never read by laws).
+#[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ContactReading {
+    /// Normal force, N, compressive positive (the law's force, without dashpots).
+    pub normal_force: f64,
+    /// Overlap, m (negative: a gap).
+    pub overlap: f64,
 }
 
 /// Stored shear force (the shear history), N; rotated onto the tangent plane every step.
@@ -217,3 +233,16 @@ pub struct ContactMoments {
     /// Moment on body 2 (unused for walls).
     pub on_b: DVec3,
 }
+
+/// The table components every contact has; every spawn of a contact uses it, so that all
+/// contacts stay in one table.
+pub type ContactBundle = (
+    Contact,
+    ContactEnds,
+    ContactStiffness,
+    ContactState,
+    ContactReading,
+    ShearForce,
+    ContactForce,
+    ContactMoments,
+);

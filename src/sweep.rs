@@ -255,6 +255,9 @@ mod tests {
         assert!(parse_param("novalues").is_err());
         assert!(parse_param("k=1,,2").is_err());
         let v = parse_param("a.b=[0,0,-1],[0, 0, -2]").unwrap();
-        assert_eq!(v.values, vec!["[0,0,-1]".to_string(), "[0, 0, -2]".to_string()]);
+        assert_eq!(
+            v.values,
+            vec!["[0,0,-1]".to_string(), "[0, 0, -2]".to_string()]
+        );
     }
 }

@@ -173,61 +173,75 @@ pub fn rebuild_contacts(world: &mut World) {
     let pairs = find_pairs(&balls.position, &balls.radius, &walls, skin);
 
     // old table, in row order
-    let mut q = world.query_filtered::<(&ContactEnds, &ContactState, &ShearForce), With<Contact>>();
-    let (old_ends, old_state, old_shear): (Vec<ContactEnds>, Vec<ContactState>, Vec<ShearForce>) =
-        match q
-            .contiguous_iter(world)
-            .ok()
-            .and_then(|c| single_chunk(c, "contacts"))
-        {
-            Some((e, s, f)) => (e.to_vec(), s.to_vec(), f.to_vec()),
-            None => (Vec::new(), Vec::new(), Vec::new()),
-        };
+    let mut q = world.query_filtered::<(
+        &ContactEnds,
+        &ContactStiffness,
+        &ContactState,
+        &ContactReading,
+        &ShearForce,
+    ), With<Contact>>();
+    let old: ContactRows = match q
+        .contiguous_iter(world)
+        .ok()
+        .and_then(|c| single_chunk(c, "contacts"))
+    {
+        Some((e, k, s, r, f)) => ContactRows {
+            ends: e.to_vec(),
+            stiffness: k.to_vec(),
+            state: s.to_vec(),
+            reading: r.to_vec(),
+            shear: f.to_vec(),
+        },
+        None => ContactRows::default(),
+    };
     let wall_exists = |id: u32| walls.iter().any(|w| w.0 == id);
 
     // merge: new pairs take old state where the pair existed; old bonded pairs are kept
-    let mut ends = Vec::with_capacity(pairs.len());
-    let mut state = Vec::with_capacity(pairs.len());
-    let mut shear = Vec::with_capacity(pairs.len());
+    let mut rows = ContactRows::with_capacity(pairs.len());
     let (mut i, mut j) = (0, 0);
-    while i < pairs.len() || j < old_ends.len() {
-        let take_old_only = j < old_ends.len() && (i >= pairs.len() || old_ends[j] < pairs[i]);
+    let n_balls = balls.position.len();
+    while i < pairs.len() || j < old.ends.len() {
+        let take_old_only = j < old.ends.len() && (i >= pairs.len() || old.ends[j] < pairs[i]);
         if take_old_only {
-            let keep = old_state[j].has(flags::BONDED)
-                && (!old_ends[j].is_wall() || wall_exists(old_ends[j].wall()))
-                && (old_ends[j].a as usize) < balls.position.len()
-                && (old_ends[j].is_wall() || (old_ends[j].b as usize) < balls.position.len());
+            let e = old.ends[j];
+            let keep = old.state[j].has(flags::BONDED)
+                && (!e.is_wall() || wall_exists(e.wall()))
+                && (e.a as usize) < n_balls
+                && (e.is_wall() || (e.b as usize) < n_balls);
             if keep {
-                ends.push(old_ends[j]);
-                state.push(old_state[j]);
-                shear.push(old_shear[j]);
+                rows.push_from(&old, j);
             }
             j += 1;
-        } else if j < old_ends.len() && old_ends[j] == pairs[i] {
-            ends.push(pairs[i]);
-            state.push(old_state[j]);
-            shear.push(old_shear[j]);
+        } else if j < old.ends.len() && old.ends[j] == pairs[i] {
+            rows.push_from(&old, j);
             i += 1;
             j += 1;
         } else {
             let e = pairs[i];
-            ends.push(e);
-            state.push(new_contact_state(&models, &balls, e));
-            shear.push(ShearForce::default());
+            rows.ends.push(e);
+            rows.stiffness
+                .push(new_contact_stiffness(&models, &balls, e));
+            rows.state.push(ContactState::default());
+            rows.reading.push(ContactReading {
+                normal_force: 0.0,
+                overlap: f64::NEG_INFINITY,
+            });
+            rows.shear.push(ShearForce::default());
             i += 1;
         }
     }
+    let ends = &rows.ends;
 
-    write_contact_table(world, &ends, &state, &shear);
+    write_contact_table(world, &rows);
 
     // adjacency
     let n = balls.position.len();
-    let adjacency = build_adjacency(n, &ends, &walls);
+    let adjacency = build_adjacency(n, ends, &walls);
 
     // time step
     let clock = *world.resource::<SimClock>();
     let rotation = world.resource::<crate::resources::ModelFeatures>().rotation;
-    let critical = critical_time_step(&balls, &adjacency, &state, &models, rotation);
+    let critical = critical_time_step(&balls, &adjacency, &rows.stiffness, &models, rotation);
     let mut ts = *world.resource::<TimeStep>();
     ts.critical = critical;
     match ts.rule {
@@ -266,30 +280,54 @@ pub fn rebuild_contacts(world: &mut World) {
     list.rebuilds += 1;
 }
 
-/// The state of a contact made now: stiffness from its group's model, no bond.
-pub fn new_contact_state(
+/// The columns of the contact table, one vector each, in row order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ContactRows {
+    /// Ends.
+    pub ends: Vec<ContactEnds>,
+    /// Stiffnesses.
+    pub stiffness: Vec<ContactStiffness>,
+    /// Law history.
+    pub state: Vec<ContactState>,
+    /// Last readings.
+    pub reading: Vec<ContactReading>,
+    /// Shear history.
+    pub shear: Vec<ShearForce>,
+}
+
+impl ContactRows {
+    fn with_capacity(n: usize) -> Self {
+        Self {
+            ends: Vec::with_capacity(n),
+            stiffness: Vec::with_capacity(n),
+            state: Vec::with_capacity(n),
+            reading: Vec::with_capacity(n),
+            shear: Vec::with_capacity(n),
+        }
+    }
+
+    fn push_from(&mut self, other: &ContactRows, j: usize) {
+        self.ends.push(other.ends[j]);
+        self.stiffness.push(other.stiffness[j]);
+        self.state.push(other.state[j]);
+        self.reading.push(other.reading[j]);
+        self.shear.push(other.shear[j]);
+    }
+}
+
+/// The stiffness of a contact made now, from its group's model.
+pub fn new_contact_stiffness(
     models: &ContactModels,
     balls_radius: &impl RadiusLookup,
     e: ContactEnds,
-) -> ContactState {
-    let (group, size) = if e.is_wall() {
-        (
-            ContactGroup::BallWall,
-            PairSize::wall(balls_radius.radius(e.a)),
-        )
+) -> ContactStiffness {
+    let size = if e.is_wall() {
+        PairSize::wall(balls_radius.radius(e.a))
     } else {
-        (
-            ContactGroup::BallBall,
-            PairSize::balls(balls_radius.radius(e.a), balls_radius.radius(e.b)),
-        )
+        PairSize::balls(balls_radius.radius(e.a), balls_radius.radius(e.b))
     };
-    let (kn, ks) = models.get(group).stiffness().stiffness(size);
-    ContactState {
-        kn,
-        ks,
-        group,
-        ..Default::default()
-    }
+    let (kn, ks) = models.get(e.group()).stiffness().stiffness(size);
+    ContactStiffness { kn, ks }
 }
 
 /// Radius by ball row, for code that makes contacts.
@@ -443,27 +481,13 @@ impl CellGrid {
 }
 
 /// Rewrites the contact table in the given order, growing or shrinking the entity pool.
-pub fn write_contact_table(
-    world: &mut World,
-    ends: &[ContactEnds],
-    state: &[ContactState],
-    shear: &[ShearForce],
-) {
+pub fn write_contact_table(world: &mut World, rows: &ContactRows) {
     let mut entities = std::mem::take(&mut world.resource_mut::<NeighborList>().entities);
     let have = entities.len();
-    let want = ends.len();
+    let want = rows.ends.len();
     if want > have {
         let spawned: Vec<Entity> = world
-            .spawn_batch((have..want).map(|_| {
-                (
-                    Contact,
-                    ContactEnds::default(),
-                    ContactState::default(),
-                    ShearForce::default(),
-                    ContactForce::default(),
-                    ContactMoments::default(),
-                )
-            }))
+            .spawn_batch((have..want).map(|_| ContactBundle::default()))
             .collect();
         entities.extend(spawned);
     } else {
@@ -476,12 +500,14 @@ pub fn write_contact_table(
     let mut q = world.query_filtered::<(
         Entity,
         &mut ContactEnds,
+        &mut ContactStiffness,
         &mut ContactState,
+        &mut ContactReading,
         &mut ShearForce,
         &mut ContactForce,
         &mut ContactMoments,
     ), With<Contact>>();
-    if let Some((ids, mut e, mut s, mut f, mut cf, mut cm)) = q
+    if let Some((ids, mut e, mut k, mut s, mut r, mut f, mut cf, mut cm)) = q
         .contiguous_iter_mut(world)
         .ok()
         .and_then(|c| single_chunk(c, "contacts"))
@@ -491,9 +517,11 @@ pub fn write_contact_table(
             &entities[..],
             "contact table rows out of step with the pool"
         );
-        e.bypass_change_detection().copy_from_slice(ends);
-        s.bypass_change_detection().copy_from_slice(state);
-        f.bypass_change_detection().copy_from_slice(shear);
+        e.bypass_change_detection().copy_from_slice(&rows.ends);
+        k.bypass_change_detection().copy_from_slice(&rows.stiffness);
+        s.bypass_change_detection().copy_from_slice(&rows.state);
+        r.bypass_change_detection().copy_from_slice(&rows.reading);
+        f.bypass_change_detection().copy_from_slice(&rows.shear);
         cf.bypass_change_detection().fill(ContactForce::default());
         cm.bypass_change_detection().fill(ContactMoments::default());
     }
@@ -546,7 +574,7 @@ pub fn build_adjacency(
 fn critical_time_step(
     balls: &BallSnapshot,
     adj: &ContactAdjacency,
-    state: &[ContactState],
+    stiffness: &[ContactStiffness],
     models: &ContactModels,
     rotation: bool,
 ) -> f64 {
@@ -559,7 +587,7 @@ fn critical_time_step(
         let r = balls.radius[i];
         let (mut k, mut kr) = (0.0, 0.0);
         for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
-            let s = &state[(entry >> 1) as usize];
+            let s = &stiffness[(entry >> 1) as usize];
             k += s.kn;
             kr += s.ks * r * r;
         }

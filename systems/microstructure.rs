@@ -331,7 +331,7 @@ pub struct Gathered {
     /// Ball ids.
     pub id: Vec<u32>,
     /// `(row a, row b, state)` of each ball-ball contact, in table order.
-    pub contacts: Vec<(u32, u32, ContactState)>,
+    pub contacts: Vec<(u32, u32, ContactState, f64)>,
 }
 
 impl Gathered {
@@ -365,8 +365,9 @@ pub fn gather(world: &mut World) -> Gathered {
         g.id = id.iter().map(|x| x.0).collect();
     }
     let n = g.position.len() as u32;
-    let mut q = world.query_filtered::<(&ContactEnds, &ContactState), With<Contact>>();
-    if let Some((ends, state)) = q
+    let mut q =
+        world.query_filtered::<(&ContactEnds, &ContactState, &ContactReading), With<Contact>>();
+    if let Some((ends, state, reading)) = q
         .contiguous_iter(world)
         .ok()
         .and_then(|c| single_chunk(c, "contacts"))
@@ -374,8 +375,9 @@ pub fn gather(world: &mut World) -> Gathered {
         g.contacts = ends
             .iter()
             .zip(state)
-            .filter(|(e, _)| !e.is_wall() && e.a < n && e.b < n)
-            .map(|(e, s)| (e.a, e.b, *s))
+            .zip(reading)
+            .filter(|((e, _), _)| !e.is_wall() && e.a < n && e.b < n)
+            .map(|((e, s), r)| (e.a, e.b, *s, r.normal_force))
             .collect();
     }
     g
@@ -386,20 +388,20 @@ pub fn statistics(g: &Gathered, geometry: LayerGeometry) -> Snapshot {
     let normals: Vec<[f64; 3]> = g
         .contacts
         .iter()
-        .filter(|(a, b, s)| g.in_fabric(*a, *b, s))
-        .map(|(a, b, _)| (g.position[*b as usize] - g.position[*a as usize]).to_array())
+        .filter(|(a, b, s, _)| g.in_fabric(*a, *b, s))
+        .map(|(a, b, _, _)| (g.position[*b as usize] - g.position[*a as usize]).to_array())
         .collect();
     let yielded_normals = g
         .contacts
         .iter()
-        .filter(|(_, _, s)| s.has(flags::YIELDED))
-        .map(|(a, b, _)| (g.position[*b as usize] - g.position[*a as usize]).to_array());
+        .filter(|(_, _, s, _)| s.has(flags::YIELDED))
+        .map(|(a, b, _, _)| (g.position[*b as usize] - g.position[*a as usize]).to_array());
     let yielded_six_bins = fabric::six_bin_histogram(yielded_normals);
     let yielded_z: Vec<f64> = g
         .contacts
         .iter()
-        .filter(|(_, _, s)| s.has(flags::YIELDED))
-        .map(|(a, b, _)| {
+        .filter(|(_, _, s, _)| s.has(flags::YIELDED))
+        .map(|(a, b, _, _)| {
             let (a, b) = (*a as usize, *b as usize);
             let w = g.radius[a] / (g.radius[a] + g.radius[b]);
             g.reference[a].z + w * (g.reference[b].z - g.reference[a].z)
@@ -461,7 +463,7 @@ pub fn vtk_frame(g: &Gathered) -> VtkFrame {
         yielded_contacts: vec![0; g.position.len()],
         ..Default::default()
     };
-    for (a, b, s) in &g.contacts {
+    for (a, b, s, normal_force) in &g.contacts {
         let yielded = s.has(flags::YIELDED);
         if yielded {
             f.yielded_contacts[*a as usize] += 1;
@@ -471,7 +473,7 @@ pub fn vtk_frame(g: &Gathered) -> VtkFrame {
             continue;
         }
         f.lines.push([*a, *b]);
-        f.normal_force.push(s.normal_force);
+        f.normal_force.push(*normal_force);
         f.overlap.push(g.overlap(*a, *b));
         f.bonded.push(s.has(flags::BONDED) as i32);
         f.yielded.push(yielded as i32);

@@ -97,16 +97,17 @@ pub fn measure(world: &mut World) -> Measurements {
             0.5 * mass[i].0 * v[i].0.length_squared() + 0.5 * inertia[i].0 * w[i].0.length_squared()
         });
     }
-    let mut contacts = world.query_filtered::<(&ContactState, &ContactForce), With<Contact>>();
+    let mut contacts =
+        world.query_filtered::<(&ContactState, &ContactReading, &ContactForce), With<Contact>>();
     let mut sum_contact = 0.0;
-    if let Some((s, f)) = contacts
+    if let Some((s, r, f)) = contacts
         .contiguous_iter(world)
         .ok()
         .and_then(|c| single_chunk(c, "contacts"))
     {
         sum_contact = sum_by_index(s.len(), |i| f[i].0.length());
-        for st in s {
-            if st.overlap >= 0.0 || st.has(flags::BONDED) {
+        for (st, reading) in s.iter().zip(r) {
+            if reading.overlap >= 0.0 || st.has(flags::BONDED) {
                 m.active_contacts += 1;
             }
             m.bonded_contacts += st.has(flags::BONDED) as usize;

@@ -123,7 +123,7 @@ fn broadphase_contacts_get_deformability_stiffness() {
         ball(DVec3::new(0.0, 0.0, 2.0 * r1 + r2), r2),
     ]);
     sim.step().unwrap();
-    let mut q = sim.world.query::<(&ContactEnds, &ContactState)>();
+    let mut q = sim.world.query::<(&ContactEnds, &ContactStiffness)>();
     let mut seen = 0;
     for (e, s) in q.iter(&sim.world) {
         let pi = std::f64::consts::PI;

@@ -22,10 +22,9 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn state(flag_bits: u8, normal_force: f64) -> ContactState {
+fn state(flag_bits: u8) -> ContactState {
     ContactState {
         flags: flag_bits,
-        normal_force,
         ..Default::default()
     }
 }
@@ -55,14 +54,14 @@ fn hand_built() -> Gathered {
         id: vec![10, 11, 12, 13],
         contacts: vec![
             // bonded and yielded: reference point z = 0.1 + 0.5 * 0.2 = 0.2 (layer 0)
-            (0, 1, state(flags::BONDED | flags::YIELDED, 2.0)),
+            (0, 1, state(flags::BONDED | flags::YIELDED), 2.0),
             // yielded, gapped: z = 0.3 + 0.5 * 0.3 = 0.45 (layer 1)
-            (1, 2, state(flags::YIELDED, 0.5)),
+            (1, 2, state(flags::YIELDED), 0.5),
             // bonded only: in the fabric, not yielded
-            (2, 3, state(flags::BONDED, -1.0)),
+            (2, 3, state(flags::BONDED), -1.0),
             // yielded, unequal radii, touching (1.64 apart, radii sum 2):
             // z = 0.1 + 0.25 * 0.8 = 0.3 (layer 1)
-            (0, 3, state(flags::YIELDED, 0.25)),
+            (0, 3, state(flags::YIELDED), 0.25),
         ],
     }
 }

@@ -56,7 +56,7 @@ fn packed() -> &'static Packed {
 fn touching_normals(world: &mut World, margin: f64) -> Vec<[f64; 3]> {
     let mut balls = world.query_filtered::<&Position, With<Ball>>();
     let pos: Vec<_> = balls.iter(world).map(|p| p.0).collect();
-    let mut q = world.query::<(&ContactEnds, &ContactState)>();
+    let mut q = world.query::<(&ContactEnds, &ContactReading)>();
     q.iter(world)
         .filter(|(e, s)| !e.is_wall() && s.overlap >= 0.0)
         .filter(|(e, _)| {

@@ -127,7 +127,7 @@ type BallBits = (u32, [u64; 3], [u64; 3], [u64; 3]);
 #[derive(Debug, PartialEq)]
 struct Fingerprint {
     balls: Vec<BallBits>,
-    contacts: Vec<(ContactEnds, [u64; 6], u8, [u64; 3])>,
+    contacts: Vec<(ContactEnds, [u64; 7], u8, [u64; 3])>,
     step: u64,
     time: u64,
     dt: u64,
@@ -144,16 +144,23 @@ fn fingerprint(sim: &mut Simulation) -> Fingerprint {
         .collect();
     let contacts = sim
         .world
-        .query::<(&ContactEnds, &ContactState, &ShearForce)>()
+        .query::<(
+            &ContactEnds,
+            &ContactStiffness,
+            &ContactState,
+            &ContactReading,
+            &ShearForce,
+        )>()
         .iter(&sim.world)
-        .map(|(e, s, f)| {
+        .map(|(e, k, s, r, f)| {
             let numbers = [
-                s.kn,
-                s.ks,
-                s.normal_force,
+                k.kn,
+                k.ks,
+                r.normal_force,
                 s.plastic_overlap,
                 s.yield_force,
-                s.overlap,
+                s.reference_overlap,
+                r.overlap,
             ]
             .map(f64::to_bits);
             (*e, numbers, s.flags, bits(f.0))

@@ -115,8 +115,12 @@ pub struct WallRecord {
 pub struct ContactColumns {
     /// The two bodies (ball rows, or a wall id).
     pub ends: Vec<ContactEnds>,
-    /// Law state (stiffness, normal force, CSB plastic overlap, flags).
+    /// Stiffnesses.
+    pub stiffness: Vec<ContactStiffness>,
+    /// Law history (CSB plastic overlap, bond flags).
     pub state: Vec<ContactState>,
+    /// Normal force and overlap of the last evaluation.
+    pub reading: Vec<ContactReading>,
     /// Shear history, N.
     pub shear: Vec<ShearForce>,
     /// Force of the last step, N.
@@ -300,18 +304,22 @@ impl SampleState {
         let mut contacts = ContactColumns::default();
         let mut qc = world.query_filtered::<(
             &ContactEnds,
+            &ContactStiffness,
             &ContactState,
+            &ContactReading,
             &ShearForce,
             &ContactForce,
             &ContactMoments,
         ), With<Contact>>();
-        if let Some((e, s, sh, f, m)) = qc
+        if let Some((e, k, s, r, sh, f, m)) = qc
             .contiguous_iter(world)
             .ok()
             .and_then(|c| single_chunk(c, "contacts"))
         {
             contacts.ends = e.to_vec();
+            contacts.stiffness = k.to_vec();
             contacts.state = s.to_vec();
+            contacts.reading = r.to_vec();
             contacts.shear = sh.to_vec();
             contacts.force = f.to_vec();
             contacts.moments = m.to_vec();
@@ -382,7 +390,9 @@ impl SampleState {
         let c = &self.contacts;
         let m = c.ends.len();
         for (name, len) in [
+            ("stiffness", c.stiffness.len()),
             ("state", c.state.len()),
+            ("reading", c.reading.len()),
             ("shear", c.shear.len()),
             ("force", c.force.len()),
             ("moments", c.moments.len()),
@@ -579,7 +589,9 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
             (
                 Contact,
                 c.ends[i],
+                c.stiffness[i],
                 c.state[i],
+                c.reading[i],
                 c.shear[i],
                 c.force[i],
                 c.moments[i],

@@ -58,7 +58,10 @@ fn set(
             let Some(i) = index.filter(|i| *i < items.len()) else {
                 return Err((
                     here(),
-                    format!("no element `{seg}` here (there are {} entries)", items.len()),
+                    format!(
+                        "no element `{seg}` here (there are {} entries)",
+                        items.len()
+                    ),
                 ));
             };
             if last {

@@ -25,11 +25,11 @@ use crate::components::{ContactState, flags};
 #[inline]
 pub fn normal_force(
     params: &CsbParams,
+    kn: f64,
     state: &mut ContactState,
     overlap: f64,
     size: PairSize,
 ) -> (f64, bool) {
-    let kn = state.kn;
     let mut trial = kn * (overlap - state.plastic_overlap);
     if !state.has(flags::YIELDED) {
         let yield_overlap = state.reference_overlap + params.yield_strain * size.length;
@@ -93,12 +93,10 @@ mod tests {
         let p = paper_check();
         let size = PairSize::balls(0.5, 0.5);
         let mut s = ContactState {
-            kn: 20.0,
-            ks: 10.0,
             ..Default::default()
         };
         let check = |d: f64, phase: u8, s: &mut ContactState| {
-            let (f, _) = normal_force(&p, s, d, size);
+            let (f, _) = normal_force(&p, 20.0, s, d, size);
             let e = expected(d, phase);
             assert!((f - e).abs() <= 1e-12, "overlap {d}: {f} vs {e}");
         };
@@ -125,13 +123,12 @@ mod tests {
                 ..paper_check()
             };
             let mut s = ContactState {
-                kn: 20.0,
                 ..Default::default()
             };
-            normal_force(&p, &mut s, 0.05, size);
-            let (f, _) = normal_force(&p, &mut s, 0.15, size);
+            normal_force(&p, 20.0, &mut s, 0.05, size);
+            let (f, _) = normal_force(&p, 20.0, &mut s, 0.15, size);
             assert!((f - after).abs() < 1e-12, "rsc {rsc}: {f}");
-            let (f, _) = normal_force(&p, &mut s, 0.25, size);
+            let (f, _) = normal_force(&p, 20.0, &mut s, 0.25, size);
             assert!((f - after).abs() < 1e-12);
         }
     }
@@ -148,15 +145,14 @@ mod tests {
         };
         let size = PairSize::balls(0.5, 0.5);
         let mut s = ContactState {
-            kn: 20.0,
             flags: flags::BONDED,
             ..Default::default()
         };
-        let (f, broke) = normal_force(&p, &mut s, -0.04, size);
+        let (f, broke) = normal_force(&p, 20.0, &mut s, -0.04, size);
         assert!(!broke && (f + 0.8).abs() < 1e-12);
-        let (f, broke) = normal_force(&p, &mut s, -0.06, size);
+        let (f, broke) = normal_force(&p, 20.0, &mut s, -0.06, size);
         assert!(broke && f == 0.0);
-        let (f, _) = normal_force(&p, &mut s, -0.01, size);
+        let (f, _) = normal_force(&p, 20.0, &mut s, -0.01, size);
         assert_eq!(f, 0.0);
     }
 
@@ -165,17 +161,16 @@ mod tests {
         let p = paper_check();
         let size = PairSize::balls(0.5, 0.5);
         let mut s = ContactState {
-            kn: 20.0,
             flags: flags::BONDED,
             plastic_overlap: 0.05,
             reference_overlap: 0.05,
             ..Default::default()
         };
-        let (f, _) = normal_force(&p, &mut s, 0.05, size);
+        let (f, _) = normal_force(&p, 20.0, &mut s, 0.05, size);
         assert_eq!(f, 0.0);
-        let (f, _) = normal_force(&p, &mut s, 0.149, size);
+        let (f, _) = normal_force(&p, 20.0, &mut s, 0.149, size);
         assert!((f - 1.98).abs() < 1e-12 && !s.has(flags::YIELDED));
-        let (f, _) = normal_force(&p, &mut s, 0.1501, size);
+        let (f, _) = normal_force(&p, 20.0, &mut s, 0.1501, size);
         assert!(s.has(flags::YIELDED));
         assert!((s.yield_force - 2.0).abs() < 1e-12 && (f - 0.6).abs() < 1e-12);
     }

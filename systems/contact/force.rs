@@ -45,8 +45,12 @@ pub struct BallColumns<'a> {
 pub struct ContactColumns<'a> {
     /// Ends (read only).
     pub ends: &'a [ContactEnds],
-    /// Law state.
+    /// Stiffnesses (read only).
+    pub stiffness: &'a [ContactStiffness],
+    /// Law history (bonds, CSB plastic overlap); untouched by linear contacts.
     pub state: &'a mut [ContactState],
+    /// Normal force and overlap of this evaluation.
+    pub reading: &'a mut [ContactReading],
     /// Shear history.
     pub shear: &'a mut [ShearForce],
     /// Force output.
@@ -75,7 +79,9 @@ pub type ContactQuery<'w, 's> = Query<
     's,
     (
         &'static ContactEnds,
+        &'static ContactStiffness,
         &'static mut ContactState,
+        &'static mut ContactReading,
         &'static mut ShearForce,
         &'static mut ContactForce,
         &'static mut ContactMoments,
@@ -123,7 +129,7 @@ pub fn compute_contact_forces(
     let Ok(contact_chunks) = contacts.contiguous_iter_mut() else {
         return;
     };
-    let Some((ends, mut state, mut shear, mut force, mut moments)) =
+    let Some((ends, stiffness, mut state, mut reading, mut shear, mut force, mut moments)) =
         single_chunk(contact_chunks, "contacts")
     else {
         return;
@@ -137,7 +143,9 @@ pub fn compute_contact_forces(
     };
     let columns = ContactColumns {
         ends,
+        stiffness,
         state: state.bypass_change_detection(),
+        reading: reading.bypass_change_detection(),
         shear: shear.bypass_change_detection(),
         force: force.bypass_change_detection(),
         moments: moments.bypass_change_detection(),
@@ -182,43 +190,77 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     columns: ContactColumns,
 ) {
     (
-        columns.ends.par_chunks(CHUNK),
+        (
+            columns.ends.par_chunks(CHUNK),
+            columns.stiffness.par_chunks(CHUNK),
+        ),
         columns.state.par_chunks_mut(CHUNK),
+        columns.reading.par_chunks_mut(CHUNK),
         columns.shear.par_chunks_mut(CHUNK),
         columns.force.par_chunks_mut(CHUNK),
         columns.moments.par_chunks_mut(CHUNK),
     )
         .into_par_iter()
-        .for_each(|(ends, state, shear, force, moments)| {
-            for i in 0..ends.len() {
-                contact::<SHEAR, ROTATION, VISCOUS>(
-                    balls,
-                    walls,
-                    models,
-                    dt,
-                    ends[i],
-                    &mut state[i],
-                    &mut shear[i].0,
-                    &mut force[i].0,
-                    &mut moments[i],
-                );
-            }
-        });
+        .for_each(
+            |((ends, stiffness), state, reading, shear, force, moments)| {
+                for i in 0..ends.len() {
+                    contact::<SHEAR, ROTATION, VISCOUS>(
+                        balls,
+                        walls,
+                        models,
+                        dt,
+                        ends[i],
+                        stiffness[i],
+                        ContactOutputs {
+                            state: &mut state[i],
+                            reading: &mut reading[i],
+                            fs: &mut shear[i].0,
+                            force: &mut force[i].0,
+                            moments: &mut moments[i],
+                        },
+                    );
+                }
+            },
+        );
+}
+
+/// The columns one contact writes.
+struct ContactOutputs<'a> {
+    state: &'a mut ContactState,
+    reading: &'a mut ContactReading,
+    fs: &'a mut DVec3,
+    force: &'a mut DVec3,
+    moments: &'a mut ContactMoments,
+}
+
+impl ContactOutputs<'_> {
+    /// A separated contact carries nothing; only the columns the scene uses are touched.
+    #[inline(always)]
+    fn clear<const SHEAR: bool, const ROTATION: bool>(&mut self, overlap: f64) {
+        *self.reading = ContactReading {
+            normal_force: 0.0,
+            overlap,
+        };
+        *self.force = DVec3::ZERO;
+        if SHEAR {
+            *self.fs = DVec3::ZERO;
+        }
+        if ROTATION {
+            *self.moments = ContactMoments::default();
+        }
+    }
 }
 
 /// One contact: geometry, normal law, shear, damping, outputs.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     models: &ContactModels,
     dt: f64,
     ends: ContactEnds,
-    state: &mut ContactState,
-    fs: &mut DVec3,
-    force: &mut DVec3,
-    moments: &mut ContactMoments,
+    stiffness: ContactStiffness,
+    mut out: ContactOutputs,
 ) {
     let a = ends.a as usize;
     let xa = balls.position[a].0;
@@ -234,114 +276,114 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     } else {
         DVec3::ZERO
     };
-    let (kin, size, b_mass): (Kinematics, PairSize, f64) = if ends.is_wall() {
+    let (kin, size, b_mass, model): (Kinematics, PairSize, f64, &ContactModel) = if ends.is_wall() {
         let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-            clear::<SHEAR, ROTATION>(state, fs, force, moments);
+            out.clear::<SHEAR, ROTATION>(f64::NEG_INFINITY);
             return;
         };
         (
             geometry::ball_wall::<ROTATION>(xa, ra, va, wa, &wall.plane, wall.velocity),
             PairSize::wall(ra),
             f64::INFINITY,
+            &models.ball_wall,
         )
     } else {
         let b = ends.b as usize;
         let rb = balls.radius[b].0;
+        let vb = if SHEAR || VISCOUS {
+            balls.velocity[b].0
+        } else {
+            DVec3::ZERO
+        };
         let wb = if ROTATION {
             balls.angular_velocity[b].0
         } else {
             DVec3::ZERO
         };
         (
-            geometry::ball_ball::<ROTATION>(
-                xa,
-                balls.position[b].0,
-                ra,
-                rb,
-                va,
-                if SHEAR || VISCOUS {
-                    balls.velocity[b].0
-                } else {
-                    DVec3::ZERO
-                },
-                wa,
-                wb,
-            ),
+            geometry::ball_ball::<ROTATION>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
             PairSize::balls(ra, rb),
             if VISCOUS { balls.mass[b].0 } else { 0.0 },
+            &models.ball_ball,
         )
     };
-    state.overlap = kin.overlap;
-    if kin.overlap < 0.0 && !state.has(flags::BONDED) {
-        clear::<SHEAR, ROTATION>(state, fs, force, moments);
-        return;
-    }
-    let model = models.get(state.group);
+    let kn = stiffness.kn;
+    // linear contacts have no history: their state column is never read
     let (mut fn_, broke, friction, shear_strength) = match model {
-        ContactModel::Linear(p) => (
-            linear::normal_force(state, kin.overlap),
-            false,
-            p.friction,
-            0.0,
-        ),
+        ContactModel::Linear(p) => {
+            if kin.overlap < 0.0 {
+                out.clear::<SHEAR, ROTATION>(kin.overlap);
+                return;
+            }
+            (
+                linear::normal_force(kn, kin.overlap),
+                false,
+                p.friction,
+                0.0,
+            )
+        }
         ContactModel::LinearContactBond(p) => {
-            let (f, broke) = linear_contact_bond::normal_force(p, state, kin.overlap, size);
+            if kin.overlap < 0.0 && !out.state.has(flags::BONDED) {
+                out.clear::<SHEAR, ROTATION>(kin.overlap);
+                return;
+            }
+            let (f, broke) = linear_contact_bond::normal_force(p, kn, out.state, kin.overlap, size);
             (f, broke, p.friction, p.strength.forces(size).1)
         }
         ContactModel::CompressionSofteningBond(p) => {
-            let (f, broke) = compression_softening_bond::normal_force(p, state, kin.overlap, size);
+            if kin.overlap < 0.0 && !out.state.has(flags::BONDED) {
+                out.clear::<SHEAR, ROTATION>(kin.overlap);
+                return;
+            }
+            let (f, broke) =
+                compression_softening_bond::normal_force(p, kn, out.state, kin.overlap, size);
             (f, broke, p.friction, p.strength.forces(size).1)
         }
     };
     let n = kin.normal;
-    let vn = kin.relative_velocity.dot(n);
-    let vt = kin.relative_velocity - vn * n;
-    if SHEAR {
-        if broke {
-            *fs = DVec3::ZERO;
-        } else {
-            shear::update(fs, &mut fn_, state, n, vt * dt, friction, shear_strength);
-        }
-    }
-    state.normal_force = fn_;
-    let mut total = fn_ * n;
-    if SHEAR {
-        total += *fs;
-    }
-    if VISCOUS && let Some(v) = models.viscous {
-        let ma = balls.mass[a].0;
-        let m_eff = if b_mass.is_finite() {
-            ma * b_mass / (ma + b_mass)
-        } else {
-            ma
-        };
-        total -= 2.0 * v.normal_ratio * (m_eff * state.kn).sqrt() * vn * n;
+    let mut total = DVec3::ZERO;
+    if SHEAR || VISCOUS {
+        let vn = kin.relative_velocity.dot(n);
+        let vt = kin.relative_velocity - vn * n;
         if SHEAR {
-            total -= 2.0 * v.shear_ratio * (m_eff * state.ks).sqrt() * vt;
+            if broke {
+                *out.fs = DVec3::ZERO;
+            } else {
+                shear::update(
+                    out.fs,
+                    &mut fn_,
+                    out.state,
+                    stiffness.ks,
+                    n,
+                    vt * dt,
+                    friction,
+                    shear_strength,
+                );
+            }
+            total += *out.fs;
+        }
+        if VISCOUS && let Some(v) = models.viscous {
+            let ma = balls.mass[a].0;
+            let m_eff = if b_mass.is_finite() {
+                ma * b_mass / (ma + b_mass)
+            } else {
+                ma
+            };
+            total -= 2.0 * v.normal_ratio * (m_eff * kn).sqrt() * vn * n;
+            if SHEAR {
+                total -= 2.0 * v.shear_ratio * (m_eff * stiffness.ks).sqrt() * vt;
+            }
         }
     }
-    *force = total;
+    *out.reading = ContactReading {
+        normal_force: fn_,
+        overlap: kin.overlap,
+    };
+    total += fn_ * n;
+    *out.force = total;
     if ROTATION {
         let t = n.cross(total);
-        moments.on_a = -kin.arm_a * t;
-        moments.on_b = -kin.arm_b * t;
-    }
-}
-
-#[inline(always)]
-fn clear<const SHEAR: bool, const ROTATION: bool>(
-    state: &mut ContactState,
-    fs: &mut DVec3,
-    force: &mut DVec3,
-    moments: &mut ContactMoments,
-) {
-    // a separated contact carries nothing; only the columns the scene uses are touched
-    state.normal_force = 0.0;
-    *force = DVec3::ZERO;
-    if SHEAR {
-        *fs = DVec3::ZERO;
-    }
-    if ROTATION {
-        *moments = ContactMoments::default();
+        out.moments.on_a = -kin.arm_a * t;
+        out.moments.on_b = -kin.arm_b * t;
     }
 }

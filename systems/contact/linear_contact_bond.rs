@@ -12,11 +12,12 @@ use crate::components::{ContactState, flags};
 #[inline]
 pub fn normal_force(
     params: &LinearContactBondParams,
+    kn: f64,
     state: &mut ContactState,
     overlap: f64,
     size: PairSize,
 ) -> (f64, bool) {
-    let trial = state.kn * overlap;
+    let trial = kn * overlap;
     if state.has(flags::BONDED) {
         let (tensile, _) = params.strength.forces(size);
         if trial < -tensile {
@@ -54,8 +55,6 @@ mod tests {
 
     fn bonded() -> ContactState {
         ContactState {
-            kn: 100.0,
-            ks: 50.0,
             flags: flags::BONDED,
             ..Default::default()
         }
@@ -67,17 +66,17 @@ mod tests {
         let size = PairSize::balls(1.0, 1.0);
         let mut s = bonded();
         // -T_F exactly: still holds
-        let (f, broke) = normal_force(&p, &mut s, -0.02, size);
+        let (f, broke) = normal_force(&p, 100.0, &mut s, -0.02, size);
         assert!(!broke);
         assert!((f + 2.0).abs() < 1e-12);
         // beyond: breaks, force zero, never re-forms
-        let (f, broke) = normal_force(&p, &mut s, -0.0201, size);
+        let (f, broke) = normal_force(&p, 100.0, &mut s, -0.0201, size);
         assert!(broke);
         assert_eq!(f, 0.0);
         assert!(s.has(flags::BROKEN) && !s.has(flags::BONDED));
-        let (f, _) = normal_force(&p, &mut s, -0.01, size);
+        let (f, _) = normal_force(&p, 100.0, &mut s, -0.01, size);
         assert_eq!(f, 0.0, "a broken bond carries no tension");
-        let (f, _) = normal_force(&p, &mut s, 0.01, size);
+        let (f, _) = normal_force(&p, 100.0, &mut s, 0.01, size);
         assert!((f - 1.0).abs() < 1e-12, "compression continues linear");
     }
 
@@ -93,6 +92,7 @@ mod tests {
             &mut fs,
             &mut fn_,
             &mut s,
+            50.0,
             n,
             DVec3::new(0.06, 0.0, 0.0),
             p.friction,
@@ -105,6 +105,7 @@ mod tests {
             &mut fs,
             &mut fn_,
             &mut s,
+            50.0,
             n,
             DVec3::new(0.001, 0.0, 0.0),
             p.friction,
@@ -126,6 +127,7 @@ mod tests {
             &mut fs,
             &mut fn_,
             &mut s,
+            50.0,
             n,
             DVec3::new(0.1, 0.0, 0.0),
             0.5,

@@ -12,7 +12,7 @@ pub mod stiffness;
 
 use bevy_ecs::prelude::*;
 
-use crate::components::{Ball, Contact, ContactEnds, ContactGroup, ContactState, Radius};
+use crate::components::{Ball, Contact, ContactEnds, ContactStiffness, Radius};
 use crate::table::single_chunk;
 use model::ContactModels;
 use stiffness::PairSize;
@@ -23,7 +23,7 @@ pub fn refresh_stiffness(world: &mut World) {
     let models = *world.resource::<ContactModels>();
     let mut balls = world.query_filtered::<&Radius, With<Ball>>();
     let radius: Vec<f64> = balls.iter(world).map(|r| r.0).collect();
-    let mut q = world.query_filtered::<(&ContactEnds, &mut ContactState), With<Contact>>();
+    let mut q = world.query_filtered::<(&ContactEnds, &mut ContactStiffness), With<Contact>>();
     if let Some((ends, mut state)) = q
         .contiguous_iter_mut(world)
         .ok()
@@ -36,12 +36,7 @@ pub fn refresh_stiffness(world: &mut World) {
             } else {
                 PairSize::balls(ra, radius[e.b as usize])
             };
-            let group = if e.is_wall() {
-                ContactGroup::BallWall
-            } else {
-                ContactGroup::BallBall
-            };
-            let (kn, ks) = models.get(group).stiffness().stiffness(size);
+            let (kn, ks) = models.get(e.group()).stiffness().stiffness(size);
             s.kn = kn;
             s.ks = ks;
         }

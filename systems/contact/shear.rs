@@ -29,16 +29,18 @@ pub fn rotate_onto_plane(fs: DVec3, n: DVec3) -> DVec3 {
 ///
 /// `fn_` may be changed (a shear break in tension zeroes it). Returns whether the bond broke.
 #[inline]
+#[allow(clippy::too_many_arguments)]
 pub fn update(
     fs: &mut DVec3,
     fn_: &mut f64,
     state: &mut ContactState,
+    ks: f64,
     n: DVec3,
     increment: DVec3,
     friction: f64,
     shear_strength: f64,
 ) -> bool {
-    let mut f = rotate_onto_plane(*fs, n) - state.ks * increment;
+    let mut f = rotate_onto_plane(*fs, n) - ks * increment;
     let mut broke = false;
     if state.has(flags::BONDED) {
         if f.length_squared() > shear_strength * shear_strength {
@@ -81,16 +83,14 @@ mod tests {
 
     #[test]
     fn coulomb_cap() {
-        let mut s = ContactState {
-            ks: 10.0,
-            ..Default::default()
-        };
+        let mut s = ContactState::default();
         let mut fs = DVec3::ZERO;
         let mut fn_ = 1.0;
         update(
             &mut fs,
             &mut fn_,
             &mut s,
+            10.0,
             DVec3::Z,
             DVec3::new(1.0, 0.0, 0.0),
             0.5,

@@ -189,9 +189,10 @@ fn contact_force_rows(world: &mut World, time: f64, step: u64) -> Vec<Vec<f64>> 
         let mut q = world.query_filtered::<&BallId, With<Ball>>();
         q.iter(world).map(|b| b.0).collect()
     };
-    let mut q = world.query_filtered::<(&ContactEnds, &ContactState, &ShearForce), With<Contact>>();
+    let mut q =
+        world.query_filtered::<(&ContactEnds, &ContactReading, &ShearForce), With<Contact>>();
     let mut rows = Vec::new();
-    if let Some((ends, state, shear)) = q
+    if let Some((ends, reading, shear)) = q
         .contiguous_iter(world)
         .ok()
         .and_then(|c| single_chunk(c, "contacts"))
@@ -205,8 +206,8 @@ fn contact_force_rows(world: &mut World, time: f64, step: u64) -> Vec<Vec<f64>> 
                 step as f64,
                 ids[ends[i].a as usize] as f64,
                 ids[ends[i].b as usize] as f64,
-                state[i].overlap,
-                state[i].normal_force,
+                reading[i].overlap,
+                reading[i].normal_force,
                 shear[i].0.length(),
             ]);
         }
@@ -224,13 +225,14 @@ fn energy_row(world: &mut World, time: f64) -> [f64; 3] {
         kinetic += 0.5 * m.0 * v.0.length_squared() + 0.5 * i.0 * w.0.length_squared();
     }
     let mut elastic = 0.0;
-    let mut c = world.query_filtered::<(&ContactState, &ShearForce), With<Contact>>();
-    for (s, fs) in c.iter(world) {
-        if s.kn > 0.0 {
-            elastic += 0.5 * s.normal_force * s.normal_force / s.kn;
+    let mut c =
+        world.query_filtered::<(&ContactStiffness, &ContactReading, &ShearForce), With<Contact>>();
+    for (k, r, fs) in c.iter(world) {
+        if k.kn > 0.0 {
+            elastic += 0.5 * r.normal_force * r.normal_force / k.kn;
         }
-        if s.ks > 0.0 {
-            elastic += 0.5 * fs.0.length_squared() / s.ks;
+        if k.ks > 0.0 {
+            elastic += 0.5 * fs.0.length_squared() / k.ks;
         }
     }
     [time, kinetic, elastic]
