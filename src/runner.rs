@@ -161,6 +161,13 @@ fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result
         {
             build::analyse_uniaxial(sim, s, Some(&opts.out_dir));
         }
+        if s.stages[index]
+            .until
+            .as_ref()
+            .is_some_and(|u| u.cycles.is_some())
+        {
+            crate::systems::output::cycles::write_cycle_outputs(&mut sim.world, &opts.out_dir);
+        }
         write_outputs(sim, loaded, opts, threads, stages, started, None).map(|_| ())
     });
     let summary = write_outputs(
@@ -239,6 +246,15 @@ fn condition(
             .map(|r| r.strain)
             .unwrap_or(0.0);
         return (e >= target * (1.0 - TARGET_TOLERANCE), e / target);
+    }
+    if let Some(n) = until.cycles {
+        let done = sim
+            .world
+            .get_resource::<crate::systems::servo::ServoControl>()
+            .filter(|sv| sv.active)
+            .and_then(|sv| sv.target.cycles_at(sim.time()))
+            .unwrap_or(0.0);
+        return (done >= n * (1.0 - TARGET_TOLERANCE), done / n);
     }
     if let Some(r) = until.unbalanced_force_ratio {
         if sim

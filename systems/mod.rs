@@ -10,6 +10,7 @@ pub mod integrate;
 pub mod loading;
 pub mod output;
 pub mod packing;
+pub mod servo;
 pub mod statistics;
 
 use bevy_ecs::prelude::*;

@@ -149,6 +149,9 @@ pub fn simulation(s: &Scenario) -> Simulation {
         measure_every: s.motion.measure_every,
     });
     sim.add_plugin(RecorderPlugin);
+    if s.stages.iter().any(|st| st.servo.is_some()) {
+        sim.add_plugin(crate::systems::servo::ServoPlugin);
+    }
     sim.world.init_resource::<Report>();
     let density = s.bodies.density.unwrap_or(1.0);
     sim.spawn_balls(s.bodies.balls.iter().map(|b| BallSpec {
@@ -195,6 +198,8 @@ pub fn apply_stage_start(
 ) -> Result<(), (String, String)> {
     let st = &s.stages[index];
     let k = format!("stage[{index}]");
+    // the servo drives a wall only in stages that ask for it
+    crate::systems::servo::stop_servo(&mut sim.world);
     for a in &st.ball_velocity {
         let mut q = sim.world.query::<(&BallId, &mut Velocity)>();
         for (id, mut v) in q.iter_mut(&mut sim.world) {
@@ -276,6 +281,10 @@ pub fn apply_stage_start(
     if let Some(d) = st.local_damping {
         sim.world.insert_resource(LocalDamping(d));
     }
+    if let Some(sv) = &st.servo {
+        crate::systems::servo::start_from_entry(&mut sim.world, sv)
+            .map_err(|m| (format!("{k}.servo"), m))?;
+    }
     let mut rec = sim.world.resource_mut::<Recorders>();
     rec.active.clear();
     for r in &st.record {
@@ -298,6 +307,9 @@ pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
     let st = &s.stages[index];
     if st.until.as_ref().is_some_and(|u| u.strain.is_some()) {
         analyse_uniaxial(sim, s, None);
+    }
+    if st.until.as_ref().is_some_and(|u| u.cycles.is_some()) {
+        crate::systems::output::cycles::analyse_cycles(&mut sim.world);
     }
     if let Some(p) = &st.pack {
         let edge = p.box_edge;

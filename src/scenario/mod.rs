@@ -293,6 +293,9 @@ pub struct Stage {
     /// Bond the touching ball-ball contacts (after any model switch of this stage).
     #[serde(default)]
     pub bond: Option<BondEntry>,
+    /// Drive a platen by stress in this stage (a stage without it stops the servo).
+    #[serde(default)]
+    pub servo: Option<ServoEntry>,
     /// Tables to record in this stage.
     #[serde(default)]
     pub record: Vec<RecordEntry>,
@@ -403,6 +406,57 @@ pub enum BondReference {
     Current,
 }
 
+/// A stress-controlled platen (PFC's servo, `systems/servo.rs`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoEntry {
+    /// The wall driven (one of the specimen's platens).
+    pub wall: String,
+    /// Fraction of the stress error closed per step on an elastic sample, (0, 1).
+    #[serde(default = "default_servo_gain")]
+    pub gain: f64,
+    /// Largest wall speed, m/s.
+    pub max_speed: f64,
+    /// `constant` (needs `stress`) or `cosine` (needs `s_max`, `period`).
+    pub target: ServoTargetKind,
+    /// Constant target: Pa, or `"current"` (the specimen stress at the stage start).
+    #[serde(default)]
+    pub stress: Option<StressEntry>,
+    /// Cosine target's maximum (its value at the stage start): Pa or `"current"`.
+    #[serde(default)]
+    pub s_max: Option<StressEntry>,
+    /// Cosine target's minimum over its maximum, [0, 1] (the paper: 0.5).
+    #[serde(default)]
+    pub s_min_ratio: Option<f64>,
+    /// Cosine target's period, s.
+    #[serde(default)]
+    pub period: Option<f64>,
+}
+
+fn default_servo_gain() -> f64 {
+    0.5
+}
+
+/// The shape of a servo target.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ServoTargetKind {
+    /// A fixed stress.
+    Constant,
+    /// `S(t) = (Smax + Smin)/2 + (Smax - Smin)/2 cos(2 pi t / T)` from the stage start.
+    Cosine,
+}
+
+/// A stress given in a file: Pa, or `"current"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum StressEntry {
+    /// Pa (compression positive).
+    Pa(f64),
+    /// `"current"`: the specimen stress measured when the stage starts.
+    Keyword(String),
+}
+
 /// Sets one ball's velocity.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -483,6 +537,9 @@ pub struct Until {
     /// The specimen's axial strain reaches this.
     #[serde(default)]
     pub strain: Option<f64>,
+    /// This many periods of the stage's cosine servo target have elapsed.
+    #[serde(default)]
+    pub cycles: Option<f64>,
 }
 
 /// A scenario and where it came from (relative paths in it are relative to its folder).

@@ -381,6 +381,9 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             ));
         }
     }
+    if let Some(sv) = &st.servo {
+        servo(sv, &format!("{k}.servo"), specimen_defined(st, s))?;
+    }
     for (i, r) in st.record.iter().enumerate() {
         if r.every == 0 {
             return Err((format!("{k}.record[{i}].every"), "must be >= 1".into()));
@@ -394,6 +397,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             u.overlap_below.is_some(),
             u.unbalanced_force_ratio.is_some(),
             u.strain.is_some(),
+            u.cycles.is_some(),
         ]
         .iter()
         .filter(|x| **x)
@@ -402,9 +406,12 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             return Err((
                 format!("{k}.until"),
                 format!(
-                    "give exactly one condition (steps, time, overlap_above, overlap_below, unbalanced_force_ratio, strain); found {set}"
+                    "give exactly one condition (steps, time, overlap_above, overlap_below, unbalanced_force_ratio, strain, cycles); found {set}"
                 ),
             ));
+        }
+        if let Some(n) = u.cycles {
+            servo_cycles(st, k, n)?;
         }
         if let Some(t) = u.time {
             positive(&format!("{k}.until.time"), t)?;
@@ -433,6 +440,109 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     }
     if st.max_steps == Some(0) {
         return Err((format!("{k}.max_steps"), "must be >= 1".into()));
+    }
+    Ok(())
+}
+
+/// Whether a specimen is defined by this stage or an earlier one.
+fn specimen_defined(st: &Stage, s: &Scenario) -> bool {
+    s.stages
+        .iter()
+        .take_while(|o| o.name != st.name)
+        .any(|o| o.specimen.is_some())
+        || st.specimen.is_some()
+}
+
+fn stress_value(key: &str, v: &StressEntry) -> Result<(), Failure> {
+    match v {
+        StressEntry::Pa(x) => finite(key, *x).map(|_| ()),
+        StressEntry::Keyword(w) if w == "current" => Ok(()),
+        StressEntry::Keyword(w) => Err((
+            key.into(),
+            format!("`{w}`: allowed are a stress in Pa or \"current\""),
+        )),
+    }
+}
+
+fn servo(sv: &ServoEntry, k: &str, specimen: bool) -> Result<(), Failure> {
+    if !specimen {
+        return Err((
+            k.into(),
+            "needs a specimen (its area turns the wall force into a stress): add `specimen = { top, bottom, area }` to this or an earlier stage".into(),
+        ));
+    }
+    finite(&format!("{k}.gain"), sv.gain)?;
+    if !(sv.gain > 0.0 && sv.gain < 1.0) {
+        return Err((
+            format!("{k}.gain"),
+            format!("{} is outside the allowed range (0, 1)", sv.gain),
+        ));
+    }
+    positive(&format!("{k}.max_speed"), sv.max_speed)?;
+    let misplaced = |name: &str, kind: &str| -> Failure {
+        (
+            format!("{k}.{name}"),
+            format!("is not a parameter of a `{kind}` target"),
+        )
+    };
+    match sv.target {
+        ServoTargetKind::Constant => {
+            let v = sv.stress.as_ref().ok_or_else(|| {
+                (
+                    format!("{k}.stress"),
+                    "missing: a constant target needs `stress` (Pa or \"current\")".to_string(),
+                )
+            })?;
+            stress_value(&format!("{k}.stress"), v)?;
+            if sv.s_max.is_some() {
+                return Err(misplaced("s_max", "constant"));
+            }
+            if sv.s_min_ratio.is_some() {
+                return Err(misplaced("s_min_ratio", "constant"));
+            }
+            if sv.period.is_some() {
+                return Err(misplaced("period", "constant"));
+            }
+        }
+        ServoTargetKind::Cosine => {
+            let v = sv.s_max.as_ref().ok_or_else(|| {
+                (
+                    format!("{k}.s_max"),
+                    "missing: a cosine target needs `s_max` (Pa or \"current\")".to_string(),
+                )
+            })?;
+            stress_value(&format!("{k}.s_max"), v)?;
+            let period = sv.period.ok_or_else(|| {
+                (
+                    format!("{k}.period"),
+                    "missing: a cosine target needs `period` (s)".to_string(),
+                )
+            })?;
+            positive(&format!("{k}.period"), period)?;
+            if let Some(r) = sv.s_min_ratio {
+                in_range(&format!("{k}.s_min_ratio"), r, 0.0, 1.0, false)?;
+            }
+            if sv.stress.is_some() {
+                return Err(misplaced("stress", "cosine"));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn servo_cycles(st: &Stage, k: &str, n: f64) -> Result<(), Failure> {
+    positive(&format!("{k}.until.cycles"), n)?;
+    if st.servo.as_ref().map(|s| s.target) != Some(ServoTargetKind::Cosine) {
+        return Err((
+            format!("{k}.until.cycles"),
+            "counts periods of this stage's servo target: add `servo = { ..., target = \"cosine\", period = ... }`".into(),
+        ));
+    }
+    if !st.record.iter().any(|r| r.table == TableKind::StressStrain) {
+        return Err((
+            format!("{k}.until.cycles"),
+            "the cycles are measured on the stress-strain record: add `record = [{ table = \"stress_strain\" }]` to this stage".into(),
+        ));
     }
     Ok(())
 }

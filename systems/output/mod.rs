@@ -1,6 +1,7 @@
 //! Outputs: recorded tables, CSV and JSON files written atomically, PNG charts, VTK files.
 
 pub mod atomic;
+pub mod cycles;
 pub mod figures;
 pub mod plot;
 pub mod recorders;

@@ -167,11 +167,13 @@ fn stress_strain_row(world: &mut World, time: f64) -> Option<Vec<f64>> {
         m.kinetic_energy,
         r.top_force,
         r.bottom_force,
+        crate::systems::servo::current_target(world),
     ])
 }
 
-/// Columns of the stress-strain table.
-pub const STRESS_STRAIN_COLUMNS: [&str; 10] = [
+/// Columns of the stress-strain table; `target_stress_pa` is the servo's target in the
+/// step (NaN when no servo drives a platen).
+pub const STRESS_STRAIN_COLUMNS: [&str; 11] = [
     "strain",
     "stress_pa",
     "yielded_contacts",
@@ -182,6 +184,7 @@ pub const STRESS_STRAIN_COLUMNS: [&str; 10] = [
     "kinetic_energy",
     "top_force",
     "bottom_force",
+    "target_stress_pa",
 ];
 
 fn contact_force_rows(world: &mut World, time: f64, step: u64) -> Vec<Vec<f64>> {
