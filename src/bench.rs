@@ -170,13 +170,20 @@ pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timin
     let rotation = sim.world.resource::<ModelFeatures>().rotation;
     let mut core = 0.0;
     let reps = steps.clamp(1, 200);
+    // the minimum over five batches: the machine is shared, the fastest batch is the one
+    // least disturbed
     let time_one = |name: &'static str, sched: &mut Schedule, sim: &mut Simulation| {
         sched.run(&mut sim.world);
-        let t = Instant::now();
-        for _ in 0..reps {
-            sched.run(&mut sim.world);
+        let batch = reps.div_ceil(5).max(1);
+        let mut best = f64::INFINITY;
+        for _ in 0..5 {
+            let t = Instant::now();
+            for _ in 0..batch {
+                sched.run(&mut sim.world);
+            }
+            best = best.min(t.elapsed().as_secs_f64());
         }
-        let ns = t.elapsed().as_secs_f64() * 1e9 / (reps as f64 * pairs.max(1) as f64);
+        let ns = best * 1e9 / (batch as f64 * pairs.max(1) as f64);
         (name, ns)
     };
     use crate::systems::{accumulate, contact, integrate};

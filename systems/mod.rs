@@ -11,6 +11,7 @@ pub mod loading;
 pub mod microstructure;
 pub mod output;
 pub mod packing;
+pub mod servo;
 pub mod statistics;
 
 use bevy_ecs::prelude::*;
