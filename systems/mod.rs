@@ -13,6 +13,7 @@ pub mod output;
 pub mod packing;
 pub mod servo;
 pub mod statistics;
+pub mod watchdog;
 
 use bevy_ecs::prelude::*;
 
@@ -108,6 +109,7 @@ impl Plugin for DemPlugins {
         sim.add_plugin(statistics::StatisticsPlugin {
             every: self.measure_every,
         });
+        sim.add_plugin(watchdog::WatchdogPlugin { tolerance: 1.0 });
     }
     fn name(&self) -> &'static str {
         "dem"

@@ -53,7 +53,8 @@ impl Plugin for StatisticsPlugin {
     }
 }
 
-fn measure_system(world: &mut World) {
+/// Refreshes [`Measurements`] every `MeasureEvery` steps.
+pub fn measure_system(world: &mut World) {
     let step = world.resource::<SimClock>().step;
     let every = world.resource::<MeasureEvery>().0;
     if step.is_multiple_of(every) {
