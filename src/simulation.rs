@@ -116,19 +116,9 @@ impl Simulation {
             auto_insert_apply_deferred: true,
             ..Default::default()
         });
-        schedule.configure_sets(
-            (
-                StepSystems::ResetForces,
-                StepSystems::BroadPhase,
-                StepSystems::ContactForces,
-                StepSystems::Accumulate,
-                StepSystems::Loading,
-                StepSystems::Integrate,
-                StepSystems::Statistics,
-                StepSystems::Output,
-            )
-                .chain(),
-        );
+        for pair in StepSystems::ORDER.windows(2) {
+            schedule.configure_sets(pair[0].before(pair[1]));
+        }
         Self {
             world,
             schedule,

@@ -46,16 +46,7 @@ pub fn normal_force(
             trial = residual;
         }
     }
-    if state.has(flags::BONDED) {
-        let (tensile, _) = params.strength.forces(size);
-        if trial < -tensile {
-            state.flags = (state.flags & !flags::BONDED) | flags::BROKEN;
-            return (0.0, true);
-        }
-        (trial, false)
-    } else {
-        (trial.max(0.0), false)
-    }
+    super::linear_contact_bond::tension(trial, state, params.strength.forces(size).0)
 }
 
 #[cfg(test)]

@@ -17,10 +17,16 @@ pub fn normal_force(
     overlap: f64,
     size: PairSize,
 ) -> (f64, bool) {
-    let trial = kn * overlap;
+    tension(kn * overlap, state, params.strength.forces(size).0)
+}
+
+/// The tension rule of bonded laws (LCB and CSB, spec Section 4): a bond holds a trial force
+/// down to `-T_F` and breaks below it (both forces vanish, the bond never re-forms); without
+/// a bond there is no tension. Returns `(Fn, broke)`.
+#[inline]
+pub fn tension(trial: f64, state: &mut ContactState, tensile_strength: f64) -> (f64, bool) {
     if state.has(flags::BONDED) {
-        let (tensile, _) = params.strength.forces(size);
-        if trial < -tensile {
+        if trial < -tensile_strength {
             state.flags = (state.flags & !flags::BONDED) | flags::BROKEN;
             return (0.0, true);
         }
