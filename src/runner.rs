@@ -387,6 +387,7 @@ fn summary(
     let mut out = Map::new();
     out.insert("scenario".into(), json!(name));
     out.insert("seed".into(), json!(s.seed));
+    out.insert("density_scaling".into(), json!(s.motion.density_scaling));
     out.insert("balls".into(), json!(balls));
     out.insert("contacts".into(), json!(contacts));
     out.insert("listed_pairs".into(), json!(sim.contact_count()));

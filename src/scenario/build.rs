@@ -154,7 +154,7 @@ pub fn simulation(s: &Scenario) -> Simulation {
         sim.add_plugin(crate::systems::servo::ServoPlugin);
     }
     sim.world.init_resource::<Report>();
-    let density = s.bodies.density.unwrap_or(1.0);
+    let density = s.motion.inertial_density(s.bodies.density.unwrap_or(1.0));
     sim.spawn_balls(s.bodies.balls.iter().map(|b| BallSpec {
         position: DVec3::from_array(b.position),
         radius: b.radius,
@@ -203,7 +203,7 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         let path = base.join(rel);
         let balls = crate::sample::read_xyzr(&path)
             .map_err(|e| ScenarioError::new(&file, "bodies.xyzr", e.to_string()))?;
-        let density = s.bodies.density.unwrap_or(1.0);
+        let density = s.motion.inertial_density(s.bodies.density.unwrap_or(1.0));
         sim.spawn_balls(
             crate::bench::spatial_order(balls)
                 .into_iter()
@@ -288,7 +288,7 @@ pub fn apply_stage_start(
             candidates: p.candidates,
             grow_steps: p.grow_steps,
             grow_increments: p.grow_increments,
-            density: s.bodies.density.unwrap_or(1.0),
+            density: s.motion.inertial_density(s.bodies.density.unwrap_or(1.0)),
         };
         let n = start_packing(sim, &spec);
         set_skin_from_balls(sim, s.motion.skin);
@@ -432,7 +432,7 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario, out_dir: Option<&std
                 .map(serde_json::Value::from)
                 .unwrap_or(serde_json::Value::Null),
         );
-        if let (Some((v, h)), Some(rho)) = (speed, s.bodies.density) {
+        if let (Some((v, h)), Some(rho)) = (speed, s.bodies.density.map(|d| s.motion.inertial_density(d))) {
             let rate = v / h;
             report.set("platen_speed_m_per_s", v);
             report.set("strain_rate_per_s", rate);

@@ -228,6 +228,23 @@ pub struct Motion {
     /// Steps between measurements used by stage conditions.
     #[serde(default = "default_measure_every")]
     pub measure_every: u64,
+    /// Density scaling for quasi-static runs: every ball's inertial mass (and moment of
+    /// inertia) is multiplied by this factor, so the automatic time step grows by its square
+    /// root. 1 (the default) is off. Measure its effect before trusting it
+    /// (docs/speed-vs-error.md).
+    #[serde(default = "default_density_scaling")]
+    pub density_scaling: f64,
+}
+
+fn default_density_scaling() -> f64 {
+    1.0
+}
+
+impl Motion {
+    /// The density balls are given their mass with: the material's, times the scaling.
+    pub fn inertial_density(&self, density: f64) -> f64 {
+        density * self.density_scaling
+    }
 }
 
 fn default_time_step() -> TimeStepEntry {
@@ -253,6 +270,7 @@ impl Default for Motion {
             rotation: RotationEntry::Auto,
             skin: default_skin(),
             measure_every: default_measure_every(),
+            density_scaling: default_density_scaling(),
         }
     }
 }

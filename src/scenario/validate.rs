@@ -296,6 +296,7 @@ fn motion(m: &Motion) -> Result<(), Failure> {
     in_range("motion.safety", m.safety, 1e-6, 1.0, false)?;
     vector("motion.gravity", m.gravity)?;
     positive("motion.skin", m.skin)?;
+    in_range("motion.density_scaling", m.density_scaling, 1.0, 1e6, false)?;
     if m.measure_every == 0 {
         return Err(("motion.measure_every".into(), "must be >= 1".into()));
     }
