@@ -13,7 +13,9 @@ use crate::components::*;
 use crate::resources::{LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
 use crate::simulation::{BallSpec, Simulation, WallSpec};
 use crate::systems::DemPlugins;
-use crate::systems::contact::model::{ContactModel, ContactModels, LinearParams};
+use crate::systems::contact::model::{
+    ContactModel, ContactModels, HookeHistoryParams, LinearParams,
+};
 use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::packing::box_walls;
 
@@ -248,4 +250,256 @@ pub fn spawn_box(sim: &mut Simulation, edge: f64) -> Vec<WallId> {
         .into_iter()
         .map(|w: WallSpec| sim.spawn_wall(w))
         .collect()
+}
+
+/// Edge of the peer scene's box, m (`lammps/in.bench`: `L`).
+pub const PEER_EDGE: f64 = 0.01;
+/// Speed of the peer scene's top wall, downwards, m/s.
+pub const PEER_TOP_SPEED: f64 = 0.25;
+/// Time step of the peer scene, s.
+pub const PEER_DT: f64 = 1.0e-7;
+/// Neighbour skin of the peer scene, m (LAMMPS `neighbor 3.3e-5 bin`).
+pub const PEER_SKIN: f64 = 3.3e-5;
+/// Steps between two samples of the peer force history (LAMMPS `fix print 100`).
+pub const PEER_SAMPLE_EVERY: u64 = 100;
+
+/// The contact law of the peer scene: `gran/hooke/history 3e4 1.5e4 5e5 2.5e5 0.5 1`, the
+/// same for ball-ball and ball-wall contacts.
+pub fn peer_params() -> HookeHistoryParams {
+    HookeHistoryParams {
+        kn: 3.0e4,
+        kt: 1.5e4,
+        gamma_n: 5.0e5,
+        gamma_t: 2.5e5,
+        friction: 0.5,
+    }
+}
+
+/// The LAMMPS peer scene (`../shared/bench/lammps/in.bench`): the shipped 33,000-ball packing
+/// in spatial order, density 2500, Hooke law with shear history on every contact, no
+/// gravity, no local damping, dt 1e-7 s, five fixed walls and the top wall `z+` moving down
+/// at 0.25 m/s from time 0.
+pub fn peer_scene(root: &Path) -> Result<Simulation, String> {
+    let balls = packing_in_spatial_order(&root.join(PEER_PACKING))?;
+    let model = ContactModel::HookeHistory(peer_params());
+    let models = ContactModels {
+        ball_ball: model,
+        ball_wall: model,
+        viscous: None,
+    };
+    let mut sim = Simulation::new();
+    sim.world.insert_resource(TimeStep {
+        dt: PEER_DT,
+        rule: TimeStepRule::Fixed(PEER_DT),
+        critical: f64::INFINITY,
+    });
+    sim.world.insert_resource(ModelFeatures {
+        shear: true,
+        rotation: true,
+    });
+    sim.world.insert_resource(LocalDamping(0.0));
+    sim.add_plugin(DemPlugins {
+        models,
+        skin: PEER_SKIN,
+        rotation: true,
+        measure_every: 1_000_000,
+    });
+    for w in box_walls(PEER_EDGE) {
+        sim.spawn_wall(w);
+    }
+    sim.spawn_balls(balls.iter().map(|(p, r)| BallSpec {
+        position: *p,
+        radius: *r,
+        density: 2500.0,
+        velocity: DVec3::ZERO,
+        motion: BallMotion::Free,
+    }));
+    let top = sim
+        .wall_by_name("z+")
+        .ok_or_else(|| "the box has no `z+` wall".to_string())?;
+    if let Some(mut v) = sim.world.get_mut::<WallVelocity>(top) {
+        v.0 = DVec3::new(0.0, 0.0, -PEER_TOP_SPEED);
+    }
+    Ok(sim)
+}
+
+/// One sample of the peer force history.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PeerSample {
+    /// LAMMPS step number: the forces were evaluated with the positions of this step.
+    pub step: u64,
+    /// Time of that step, s.
+    pub time: f64,
+    /// Height of the top wall at that step, m.
+    pub ztop: f64,
+    /// z-force of the balls on the top wall, N (positive: the packing pushes the wall up).
+    pub fz_on_wall: f64,
+}
+
+impl PeerSample {
+    /// z-force of the top wall on the balls, N: LAMMPS's `Fz_topwall` (negative).
+    pub fn fz_on_balls(&self) -> f64 {
+        -self.fz_on_wall
+    }
+}
+
+/// The result of one peer run.
+#[derive(Clone, Debug, Default)]
+pub struct PeerRun {
+    /// Balls.
+    pub balls: usize,
+    /// Touching ball-ball contacts, averaged over the sample points of the timed part
+    /// (its first step, every 500th step and its last step, as LAMMPS's thermo rows).
+    pub contacts: f64,
+    /// Wall-clock seconds of the timed steps.
+    pub seconds: f64,
+    /// Timed steps.
+    pub steps: u64,
+    /// Neighbour-list rebuilds during the timed steps.
+    pub rebuilds: u64,
+    /// Checksum of positions and velocities at the end.
+    pub checksum: u64,
+    /// The force history, every [`PEER_SAMPLE_EVERY`] steps.
+    pub history: Vec<PeerSample>,
+}
+
+impl PeerRun {
+    /// Whole step, ns per ball per step.
+    pub fn ns_per_particle_step(&self) -> f64 {
+        self.seconds * 1e9 / (self.steps.max(1) as f64 * self.balls.max(1) as f64)
+    }
+    /// Whole step, ns per touching contact per step.
+    pub fn ns_per_contact_step(&self) -> f64 {
+        self.seconds * 1e9 / (self.steps.max(1) as f64 * self.contacts.max(1.0))
+    }
+    /// The last sample.
+    pub fn last(&self) -> Option<PeerSample> {
+        self.history.last().copied()
+    }
+}
+
+fn touching_ball_pairs(sim: &mut Simulation) -> usize {
+    let mut q = sim
+        .world
+        .query_filtered::<(&ContactEnds, &ContactReading), With<Contact>>();
+    q.iter(&sim.world)
+        .filter(|(e, r)| !e.is_wall() && r.overlap > 0.0)
+        .count()
+}
+
+/// Runs the peer scene as LAMMPS does: force evaluations at steps `0..=warmup` untimed, then
+/// `steps` timed steps (`warmup+1..=warmup+steps`); LAMMPS's `run 200` + `run 3000` evaluate
+/// the same steps (its step 0 and step-200 evaluations are the runs' setups). Samples the
+/// top-wall force every 100 steps; only the `step` calls are timed.
+pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun, String> {
+    let top = sim
+        .wall_by_name("z+")
+        .ok_or_else(|| "the scene has no `z+` wall".to_string())?;
+    let last = warmup + steps;
+    let mut run = PeerRun {
+        balls: sim.ball_count(),
+        steps,
+        ..Default::default()
+    };
+    let mut counts: Vec<usize> = Vec::new();
+    let mut r0 = 0;
+    for k in 0..=last {
+        if k == warmup + 1 {
+            r0 = rebuilds(sim);
+        }
+        let z = sim
+            .world
+            .get::<WallPlane>(top)
+            .map(|p| p.point.z)
+            .unwrap_or(f64::NAN);
+        let time = sim.time();
+        let t = Instant::now();
+        sim.step().map_err(|d| d.to_string())?;
+        if k > warmup {
+            run.seconds += t.elapsed().as_secs_f64();
+        }
+        if k % PEER_SAMPLE_EVERY == 0 {
+            let f = sim
+                .world
+                .get::<WallForce>(top)
+                .map(|f| f.0.z)
+                .unwrap_or(f64::NAN);
+            run.history.push(PeerSample {
+                step: k,
+                time,
+                ztop: z,
+                fz_on_wall: f,
+            });
+        }
+        if k >= warmup && ((k - warmup) == 0 || k % 500 == 0 || k == last) {
+            counts.push(touching_ball_pairs(sim));
+        }
+    }
+    run.contacts = counts.iter().sum::<usize>() as f64 / counts.len().max(1) as f64;
+    run.rebuilds = rebuilds(sim) - r0;
+    run.checksum = state_checksum(&mut sim.world);
+    Ok(run)
+}
+
+/// Writes a peer force history as CSV (`step,time_s,ztop_m,fz_wall_on_balls_n,
+/// fz_balls_on_wall_n`), comparable with LAMMPS's `stress_strain.txt` (whose `Fz_topwall` is
+/// the wall's force on the balls).
+pub fn write_peer_history(path: &Path, history: &[PeerSample]) -> Result<(), String> {
+    use std::fmt::Write as _;
+    let mut s = String::from("step,time_s,ztop_m,fz_wall_on_balls_n,fz_balls_on_wall_n\n");
+    for h in history {
+        let _ = writeln!(
+            s,
+            "{},{:.6e},{:.8e},{:.9e},{:.9e}",
+            h.step,
+            h.time,
+            h.ztop,
+            h.fz_on_balls(),
+            h.fz_on_wall
+        );
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(path, s).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Reads a LAMMPS `stress_strain.txt` (`step time ztop Fz_topwall sigma_zz`); a step printed
+/// twice (a run's setup) keeps its first row, which follows the dynamics.
+pub fn read_lammps_history(path: &Path) -> Result<Vec<PeerSample>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out: Vec<PeerSample> = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let f: Vec<f64> = line
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{}:{}: {e}", path.display(), i + 1))?;
+        if f.len() < 4 {
+            return Err(format!("{}:{}: expected 4 columns", path.display(), i + 1));
+        }
+        let step = f[0] as u64;
+        if out.last().is_some_and(|s| s.step == step) {
+            continue;
+        }
+        out.push(PeerSample {
+            step,
+            time: f[1],
+            ztop: f[2],
+            fz_on_wall: -f[3],
+        });
+    }
+    Ok(out)
+}
+
+/// Peak resident memory of this process (`VmHWM` of `/proc/self/status`), bytes, if known.
+pub fn peak_memory_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }

@@ -59,15 +59,22 @@ pub enum Command {
     },
     /// Time fixed scenes and print `key=value` figures.
     Bench {
-        /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction).
+        /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction)
+        /// or `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history).
         #[arg(long, default_value = "core")]
         scene: String,
         /// Thread counts to time (default: 1 and 2).
         #[arg(long)]
         threads: Vec<usize>,
-        /// Timed steps.
-        #[arg(long, default_value_t = 1000)]
-        steps: u64,
+        /// Timed steps (default: 1000 for `core`, 3000 for `peer`).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// Warm-up steps before the timed ones (default: 200).
+        #[arg(long)]
+        warmup: Option<u64>,
+        /// Folder for the peer scene's force history (default: out/bench).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -87,7 +94,12 @@ pub fn main() -> ExitCode {
             scene,
             threads,
             steps,
-        } => bench(&scene, &threads, steps),
+            warmup,
+            out,
+        } => {
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join("bench"));
+            bench(&scene, &threads, steps, warmup.unwrap_or(200), &out)
+        }
         Command::Run {
             scenario,
             out,
@@ -137,17 +149,32 @@ pub fn main() -> ExitCode {
     }
 }
 
-fn bench(scene: &str, threads: &[usize], steps: u64) -> ExitCode {
+fn bench(
+    scene: &str,
+    threads: &[usize],
+    steps: Option<u64>,
+    warmup: u64,
+    out: &std::path::Path,
+) -> ExitCode {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let threads: Vec<usize> = if threads.is_empty() {
         vec![1, 2]
     } else {
         threads.to_vec()
     };
-    if scene != "core" {
-        eprintln!("error: unknown scene `{scene}`; scenes: core");
+    if threads.contains(&0) {
+        eprintln!("error: --threads must be at least 1");
         return ExitCode::from(2);
     }
+    match scene {
+        "core" => {}
+        "peer" => return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out),
+        _ => {
+            eprintln!("error: unknown scene `{scene}`; scenes: core, peer");
+            return ExitCode::from(2);
+        }
+    }
+    let steps = steps.unwrap_or(1000);
     for &n in &threads {
         let pool = match rayon::ThreadPoolBuilder::new()
             .num_threads(n.max(1))
@@ -162,7 +189,7 @@ fn bench(scene: &str, threads: &[usize], steps: u64) -> ExitCode {
         for (label, shear, rotation) in [("frictionless", false, false), ("friction", true, true)] {
             let result = pool.install(|| {
                 let mut sim = crate::bench::core_scene(root, shear, rotation)?;
-                crate::bench::time_scene(&mut sim, 200, steps)
+                crate::bench::time_scene(&mut sim, warmup, steps)
             });
             match result {
                 Ok(t) => crate::bench::print(&format!("csbdem_core_{label}_t{n}"), &t),
@@ -170,6 +197,74 @@ fn bench(scene: &str, threads: &[usize], steps: u64) -> ExitCode {
                     eprintln!("error: {e}");
                     return ExitCode::FAILURE;
                 }
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// `csbdem bench --scene peer`: the LAMMPS peer scene at each thread count.
+fn bench_peer(
+    root: &std::path::Path,
+    threads: &[usize],
+    steps: u64,
+    warmup: u64,
+    out: &std::path::Path,
+) -> ExitCode {
+    use crate::bench;
+    for &n in threads {
+        let pool = match rayon::ThreadPoolBuilder::new().num_threads(n).build() {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        let result = pool.install(|| {
+            let mut sim = bench::peer_scene(root)?;
+            bench::run_peer(&mut sim, warmup, steps)
+        });
+        let run = match result {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        let p = format!("csbdem_peer_t{n}");
+        println!("{p}_balls={}", run.balls);
+        println!("{p}_steps={} (after {} warm-up steps)", run.steps, warmup);
+        println!("{p}_loop_s={:.4}", run.seconds);
+        println!("{p}_contacts_avg={:.0}", run.contacts);
+        println!("{p}_ns_per_particle_step={:.2}", run.ns_per_particle_step());
+        println!("{p}_ns_per_contact_step={:.2}", run.ns_per_contact_step());
+        println!("{p}_rebuilds={}", run.rebuilds);
+        if let Some(bytes) = bench::peak_memory_bytes() {
+            println!(
+                "{p}_peak_memory_bytes_per_ball={:.0} (process VmHWM so far)",
+                bytes as f64 / run.balls.max(1) as f64
+            );
+        }
+        println!("{p}_checksum={:016x}", run.checksum);
+        if let Some(last) = run.last() {
+            println!(
+                "{p}_fz_top={:.9} (step {}: force of the balls on the top wall, +z up, N)",
+                last.fz_on_wall, last.step
+            );
+            println!(
+                "{p}_fz_top_lammps={:.9} (same, LAMMPS's sign: force of the wall on the balls)",
+                last.fz_on_balls()
+            );
+            if n == threads[0] {
+                println!("csbdem_peer_fz_top={:.9}", last.fz_on_wall);
+            }
+        }
+        let path = out.join(format!("peer_t{n}_history.csv"));
+        match bench::write_peer_history(&path, &run.history) {
+            Ok(()) => println!("{p}_history={}", path.display()),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
             }
         }
     }

@@ -55,6 +55,17 @@ pub fn contact_model(e: &ContactModelEntry) -> ContactModel {
                 .unwrap_or_else(|| e.eps_ysc.unwrap_or(0.0) * e.eps_ysc_factor.unwrap_or(1.0)),
             rsc: e.rsc.unwrap_or(0.0),
         }),
+        ModelKind::HookeHistory => {
+            let kn = e.kn.unwrap_or(0.0);
+            let gamma_n = e.gamma_n.unwrap_or(0.0);
+            ContactModel::HookeHistory(HookeHistoryParams {
+                kn,
+                kt: e.kt.or(e.ks).unwrap_or(2.0 / 7.0 * kn),
+                gamma_n,
+                gamma_t: e.gamma_t.unwrap_or(0.5 * gamma_n),
+                friction: e.friction,
+            })
+        }
     }
 }
 

@@ -135,6 +135,8 @@ pub enum ModelKind {
     LinearContactBond,
     /// Compression-softening bond.
     Csb,
+    /// LAMMPS `gran/hooke/history` (keys `kn`, `kt` or `ks`, `gamma_n`, `gamma_t`, `friction`).
+    HookeHistory,
 }
 
 /// A contact model and its parameters, as written in a file.
@@ -155,6 +157,15 @@ pub struct ContactModelEntry {
     /// Shear stiffness given directly, N/m (default kn).
     #[serde(default)]
     pub ks: Option<f64>,
+    /// Hooke-history tangential spring, N/m (same as `ks`; default 2/7 kn, as LAMMPS).
+    #[serde(default)]
+    pub kt: Option<f64>,
+    /// Hooke-history normal damping, 1/s (times the effective mass).
+    #[serde(default)]
+    pub gamma_n: Option<f64>,
+    /// Hooke-history tangential damping, 1/s (default gamma_n / 2, as LAMMPS).
+    #[serde(default)]
+    pub gamma_t: Option<f64>,
     /// Coulomb friction coefficient.
     #[serde(default)]
     pub friction: f64,

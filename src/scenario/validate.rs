@@ -145,7 +145,58 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
     Ok(())
 }
 
+fn hooke_history(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
+    if m.model != ModelKind::HookeHistory {
+        for (name, v) in [("kt", m.kt), ("gamma_n", m.gamma_n), ("gamma_t", m.gamma_t)] {
+            if v.is_some() {
+                return Err((
+                    format!("{k}.{name}"),
+                    format!(
+                        "is a hooke_history parameter; the {:?} model has none",
+                        m.model
+                    ),
+                ));
+            }
+        }
+        return Ok(());
+    }
+    if m.emod.is_some() {
+        return Err((
+            format!("{k}.emod"),
+            "hooke_history takes `kn` and `kt` (N/m), not `emod`".into(),
+        ));
+    }
+    if m.kt.is_some() && m.ks.is_some() {
+        return Err((
+            format!("{k}.kt"),
+            "give `kt` or `ks` (the same spring), not both".into(),
+        ));
+    }
+    if let Some(kt) = m.kt {
+        finite(&format!("{k}.kt"), kt)?;
+        if kt < 0.0 {
+            return Err((format!("{k}.kt"), format!("{kt} must be >= 0")));
+        }
+    }
+    let gn = m.gamma_n.ok_or_else(|| {
+        (
+            format!("{k}.gamma_n"),
+            "missing: hooke_history needs `gamma_n` (1/s, >= 0)".to_string(),
+        )
+    })?;
+    for (name, v) in [("gamma_n", Some(gn)), ("gamma_t", m.gamma_t)] {
+        if let Some(v) = v {
+            finite(&format!("{k}.{name}"), v)?;
+            if v < 0.0 {
+                return Err((format!("{k}.{name}"), format!("{v} must be >= 0")));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
+    hooke_history(m, k)?;
     match (m.emod, m.kn) {
         (Some(e), None) => {
             positive(&format!("{k}.emod"), e)?;
@@ -193,7 +244,7 @@ fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
     }
     in_range(&format!("{k}.friction"), m.friction, 0.0, 1e6, false)?;
     let is_csb = m.model == ModelKind::Csb;
-    let bonded = m.model != ModelKind::Linear;
+    let bonded = matches!(m.model, ModelKind::LinearContactBond | ModelKind::Csb);
     if !is_csb {
         for (name, v) in [
             ("eps_y", m.eps_y),
@@ -217,14 +268,14 @@ fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
             if v.is_some() {
                 return Err((
                     format!("{k}.{name}"),
-                    "is a bond parameter; the linear model has no bond".into(),
+                    format!("is a bond parameter; the {:?} model has no bond", m.model),
                 ));
             }
         }
         if m.strength_unit.is_some() {
             return Err((
                 format!("{k}.strength_unit"),
-                "is a bond parameter; the linear model has no bond".into(),
+                format!("is a bond parameter; the {:?} model has no bond", m.model),
             ));
         }
     }

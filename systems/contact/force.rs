@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use super::geometry::{self, Kinematics};
 use super::model::{ContactModel, ContactModels};
 use super::stiffness::PairSize;
-use super::{compression_softening_bond, linear, linear_contact_bond, shear};
+use super::{compression_softening_bond, hooke_history, linear, linear_contact_bond, shear};
 use crate::components::*;
 use crate::parallel::CHUNK;
 use crate::resources::{ModelFeatures, TimeStep};
@@ -170,7 +170,9 @@ pub fn run_kernel(
     columns: ContactColumns,
 ) {
     let viscous = models.viscous.is_some();
-    match (features.shear, features.rotation, viscous) {
+    // the Hooke-history law reads velocities and keeps a history whatever the features say
+    let shear = features.shear || models.has_hooke_history();
+    match (shear, features.rotation, viscous) {
         (false, false, false) => kernel::<false, false, false>(balls, walls, models, dt, columns),
         (false, false, true) => kernel::<false, false, true>(balls, walls, models, dt, columns),
         (true, false, false) => kernel::<true, false, false>(balls, walls, models, dt, columns),
@@ -276,37 +278,42 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     } else {
         DVec3::ZERO
     };
-    let (kin, size, b_mass, model): (Kinematics, PairSize, f64, &ContactModel) = if ends.is_wall() {
-        let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-            out.clear::<SHEAR, ROTATION>(f64::NEG_INFINITY);
-            return;
-        };
-        (
-            geometry::ball_wall::<ROTATION>(xa, ra, va, wa, &wall.plane, wall.velocity),
-            PairSize::wall(ra),
-            f64::INFINITY,
-            &models.ball_wall,
-        )
-    } else {
-        let b = ends.b as usize;
-        let rb = balls.radius[b].0;
-        let vb = if SHEAR || VISCOUS {
-            balls.velocity[b].0
+    // body 2's velocity, spin and full radius, for laws that take their own lever arms
+    type Body2 = (DVec3, DVec3, f64);
+    let (kin, size, b_mass, model, body2): (Kinematics, PairSize, f64, &ContactModel, Body2) =
+        if ends.is_wall() {
+            let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
+                out.clear::<SHEAR, ROTATION>(f64::NEG_INFINITY);
+                return;
+            };
+            (
+                geometry::ball_wall::<ROTATION>(xa, ra, va, wa, &wall.plane, wall.velocity),
+                PairSize::wall(ra),
+                f64::INFINITY,
+                &models.ball_wall,
+                (wall.velocity, DVec3::ZERO, 0.0),
+            )
         } else {
-            DVec3::ZERO
+            let b = ends.b as usize;
+            let rb = balls.radius[b].0;
+            let vb = if SHEAR || VISCOUS {
+                balls.velocity[b].0
+            } else {
+                DVec3::ZERO
+            };
+            let wb = if ROTATION {
+                balls.angular_velocity[b].0
+            } else {
+                DVec3::ZERO
+            };
+            (
+                geometry::ball_ball::<ROTATION>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
+                PairSize::balls(ra, rb),
+                if VISCOUS { balls.mass[b].0 } else { 0.0 },
+                &models.ball_ball,
+                (vb, wb, rb),
+            )
         };
-        let wb = if ROTATION {
-            balls.angular_velocity[b].0
-        } else {
-            DVec3::ZERO
-        };
-        (
-            geometry::ball_ball::<ROTATION>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
-            PairSize::balls(ra, rb),
-            if VISCOUS { balls.mass[b].0 } else { 0.0 },
-            &models.ball_ball,
-        )
-    };
     let kn = stiffness.kn;
     // linear contacts have no history: their state column is never read
     let (mut fn_, broke, friction, shear_strength) = match model {
@@ -329,6 +336,23 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
             }
             let (f, broke) = linear_contact_bond::normal_force(p, kn, out.state, kin.overlap, size);
             (f, broke, p.friction, p.strength.forces(size).1)
+        }
+        ContactModel::HookeHistory(p) => {
+            if kin.overlap < 0.0 {
+                out.clear::<SHEAR, ROTATION>(kin.overlap);
+                return;
+            }
+            hooke_history_contact::<ROTATION>(
+                p,
+                balls,
+                ends,
+                dt,
+                &kin,
+                (va, wa, ra),
+                body2,
+                &mut out,
+            );
+            return;
         }
         ContactModel::CompressionSofteningBond(p) => {
             if kin.overlap < 0.0 && !out.state.has(flags::BONDED) {
@@ -385,5 +409,57 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
         let t = n.cross(total);
         out.moments.on_a = -kin.arm_a * t;
         out.moments.on_b = -kin.arm_b * t;
+    }
+}
+
+/// The LAMMPS `gran/hooke/history` contact: its own dashpots, full-radius lever arms in the
+/// contact velocity and the torques (see [`hooke_history`]). Needs the velocities, which the
+/// kernel loads because the model asks for shear ([`ContactModel::needs_shear`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn hooke_history_contact<const ROTATION: bool>(
+    p: &hooke_history::HookeHistoryParams,
+    balls: &BallColumns,
+    ends: ContactEnds,
+    dt: f64,
+    kin: &Kinematics,
+    (va, wa, ra): (DVec3, DVec3, f64),
+    (vb, wb, rb): (DVec3, DVec3, f64),
+    out: &mut ContactOutputs,
+) {
+    let n = kin.normal;
+    let ma = balls.mass[ends.a as usize].0;
+    let mb = if ends.is_wall() {
+        f64::INFINITY
+    } else {
+        balls.mass[ends.b as usize].0
+    };
+    let mut v = vb - va;
+    if ROTATION {
+        v -= (ra * wa + rb * wb).cross(n);
+    }
+    let f = hooke_history::force(
+        p,
+        out.fs,
+        kin.overlap,
+        n,
+        v,
+        hooke_history::effective_mass(ma, mb),
+        dt,
+    );
+    if f.sliding {
+        out.state.flags |= flags::SLIDING;
+    } else {
+        out.state.flags &= !flags::SLIDING;
+    }
+    *out.reading = ContactReading {
+        normal_force: f.normal,
+        overlap: kin.overlap,
+    };
+    *out.force = f.normal * n + f.tangential;
+    if ROTATION {
+        let t = n.cross(f.tangential);
+        out.moments.on_a = -ra * t;
+        out.moments.on_b = -rb * t;
     }
 }

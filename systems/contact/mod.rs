@@ -1,9 +1,10 @@
-//! Contact geometry, stiffness and the three contact laws (spec Sections 2-4), one file
+//! Contact geometry, stiffness and the contact laws (spec Sections 2-4), one file
 //! each, and the force system that applies them to every contact.
 
 pub mod compression_softening_bond;
 pub mod force;
 pub mod geometry;
+pub mod hooke_history;
 pub mod linear;
 pub mod linear_contact_bond;
 pub mod model;

@@ -6,6 +6,7 @@
 use bevy_ecs::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use super::hooke_history::HookeHistoryParams;
 use super::stiffness::{PairSize, StiffnessRule};
 use crate::components::ContactGroup;
 
@@ -89,6 +90,8 @@ pub enum ContactModel {
     LinearContactBond(LinearContactBondParams),
     /// Compression-softening bond.
     CompressionSofteningBond(CsbParams),
+    /// LAMMPS `gran/hooke/history`: spring-dashpot with shear history (the peer scene).
+    HookeHistory(HookeHistoryParams),
 }
 
 impl ContactModel {
@@ -98,6 +101,7 @@ impl ContactModel {
             ContactModel::Linear(p) => p.stiffness,
             ContactModel::LinearContactBond(p) => p.stiffness,
             ContactModel::CompressionSofteningBond(p) => p.stiffness,
+            ContactModel::HookeHistory(p) => StiffnessRule::Direct { kn: p.kn, ks: p.kt },
         }
     }
     /// The Coulomb friction coefficient of unbonded contacts.
@@ -106,15 +110,21 @@ impl ContactModel {
             ContactModel::Linear(p) => p.friction,
             ContactModel::LinearContactBond(p) => p.friction,
             ContactModel::CompressionSofteningBond(p) => p.friction,
+            ContactModel::HookeHistory(p) => p.friction,
         }
     }
     /// Whether contacts of this model can carry a bond.
     pub fn bondable(&self) -> bool {
-        !matches!(self, ContactModel::Linear(_))
+        !matches!(
+            self,
+            ContactModel::Linear(_) | ContactModel::HookeHistory(_)
+        )
     }
-    /// Whether the model needs shear state (friction, or bonds that resist shear).
+    /// Whether the model needs shear state (friction, or bonds that resist shear). The
+    /// Hooke-history law always does: it keeps a history and needs the velocities.
     pub fn needs_shear(&self) -> bool {
         let bond_shear = match self {
+            ContactModel::HookeHistory(_) => return true,
             ContactModel::Linear(_) => 0.0,
             ContactModel::LinearContactBond(p) => p.strength.shear,
             ContactModel::CompressionSofteningBond(p) => p.strength.shear,
@@ -127,6 +137,7 @@ impl ContactModel {
             ContactModel::Linear(_) => "linear",
             ContactModel::LinearContactBond(_) => "linear_contact_bond",
             ContactModel::CompressionSofteningBond(_) => "csb",
+            ContactModel::HookeHistory(_) => "hooke_history",
         }
     }
 }
@@ -163,6 +174,11 @@ impl ContactModels {
     /// Whether any group needs shear state.
     pub fn needs_shear(&self) -> bool {
         self.ball_ball.needs_shear() || self.ball_wall.needs_shear()
+    }
+    /// Whether any group uses the LAMMPS Hooke-history law.
+    pub fn has_hooke_history(&self) -> bool {
+        matches!(self.ball_ball, ContactModel::HookeHistory(_))
+            || matches!(self.ball_wall, ContactModel::HookeHistory(_))
     }
 }
 

@@ -1,0 +1,64 @@
+//! Same physics as the peers: the LAMMPS peer scene (`csbdem bench --scene peer`) gives the
+//! top-wall force history of LAMMPS 29Sep2021 (`assets/peers/debian_stress_strain.txt`, the
+//! three-code consensus) within 1% at every sample. The run is cut to 1200 steps to keep
+//! the suite fast; the full 3200-step comparison is in `docs/performance.md`.
+
+use std::path::Path;
+
+use csbdem::bench;
+
+const STEPS: u64 = 1200;
+
+#[test]
+fn peer_history_matches_lammps_2021_within_one_percent() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let peer = bench::read_lammps_history(&root.join("assets/peers/debian_stress_strain.txt"))
+        .expect("the LAMMPS history");
+    let mut sim = bench::peer_scene(root).expect("the peer scene");
+    let run = bench::run_peer(&mut sim, 200, STEPS - 200).expect("the run");
+    assert_eq!(run.history.len() as u64, STEPS / 100 + 1);
+    let mut compared = 0;
+    for ours in &run.history {
+        // step 0 is LAMMPS's run setup, where its moving region reports zero velocity
+        if ours.step == 0 {
+            continue;
+        }
+        let theirs = peer
+            .iter()
+            .find(|p| p.step == ours.step)
+            .expect("LAMMPS samples every 100 steps");
+        assert!(
+            (ours.ztop - theirs.ztop).abs() < 1e-11,
+            "{ours:?} {theirs:?}"
+        );
+        let rel = (ours.fz_on_wall / theirs.fz_on_wall - 1.0).abs();
+        assert!(
+            rel < 0.01,
+            "step {}: ours {:.6} N, LAMMPS {:.6} N ({:.3}%)",
+            ours.step,
+            ours.fz_on_wall,
+            theirs.fz_on_wall,
+            100.0 * rel
+        );
+        compared += 1;
+    }
+    assert_eq!(compared, STEPS / 100);
+}
+
+#[test]
+fn peer_scene_is_the_same_on_one_and_two_threads() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a pool");
+        pool.install(|| {
+            let mut sim = bench::peer_scene(root).expect("the peer scene");
+            bench::run_peer(&mut sim, 5, 20).expect("the run")
+        })
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.checksum, b.checksum);
+    assert_eq!(a.history, b.history);
+}
