@@ -1,4 +1,5 @@
-//! The command line: `csbdem run SCENARIO.toml [--out DIR] [--set key=value]... [--threads N] [--quiet]`.
+//! The command line: `csbdem run SCENARIO.toml [--out DIR] [--set key=value]... [--threads N] [--quiet]`,
+//! and `sweep`, `calibrate`, `bench`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -57,6 +58,47 @@ pub enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Fit the CSB parameters (emod, eps_ysc, rsc) to a target E, yield strength, plateau
+    /// slope or curve (writes calibration.csv and calibrated.toml).
+    Calibrate {
+        /// The scenario (TOML) with a stage that sets `contact.ball_ball.model = "csb"`.
+        scenario: PathBuf,
+        /// A target: `elastic_modulus_pa=83.2e6`, `yield_strength_pa=5.72e6` or
+        /// `plateau_slope_pa=...` (repeatable).
+        #[arg(long = "target", value_name = "KEY=VALUE")]
+        targets: Vec<String>,
+        /// An experimental curve (`strain,stress_pa` rows): its RMS distance is reported and
+        /// it supplies any target not given.
+        #[arg(long)]
+        target_curve: Option<PathBuf>,
+        /// The free parameters, e.g. `emod,eps_ysc` or `emod,eps_ysc,rsc`.
+        #[arg(long, default_value = "emod,eps_ysc")]
+        free: String,
+        /// Evaluations allowed on the small sample.
+        #[arg(long, default_value_t = 20)]
+        budget: usize,
+        /// Largest relative error accepted on each target.
+        #[arg(long, default_value_t = 0.005)]
+        tolerance: f64,
+        /// Pack scale of the small-sample phase (default: 3.0 if the scenario's is finer).
+        #[arg(long)]
+        scale_first: Option<f64>,
+        /// Skip the confirmation run at the scenario's own scale.
+        #[arg(long)]
+        no_confirm: bool,
+        /// Fixed overrides applied to every run (kept in calibrated.toml).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output folder (default: out/<scenario name>_calibration).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Evaluations at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Time fixed scenes and print `key=value` figures.
     Bench {
         /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction).
@@ -88,6 +130,35 @@ pub fn main() -> ExitCode {
             threads,
             steps,
         } => bench(&scene, &threads, steps),
+        Command::Calibrate {
+            scenario,
+            targets,
+            target_curve,
+            free,
+            budget,
+            tolerance,
+            scale_first,
+            no_confirm,
+            set,
+            out,
+            jobs,
+            quiet,
+        } => {
+            let args = CalibrateArgs {
+                targets,
+                target_curve,
+                free,
+                budget,
+                tolerance,
+                scale_first,
+                confirm: !no_confirm,
+                set,
+                out,
+                jobs,
+                quiet,
+            };
+            calibrate(&scenario, args)
+        }
         Command::Run {
             scenario,
             out,
@@ -243,5 +314,93 @@ fn sweep(
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS
+    }
+}
+
+/// The options of `csbdem calibrate`.
+struct CalibrateArgs {
+    targets: Vec<String>,
+    target_curve: Option<PathBuf>,
+    free: String,
+    budget: usize,
+    tolerance: f64,
+    scale_first: Option<f64>,
+    confirm: bool,
+    set: Vec<String>,
+    out: Option<PathBuf>,
+    jobs: Option<usize>,
+    quiet: bool,
+}
+
+fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
+    use crate::calibrate as cal;
+    let usage = |e: String| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    };
+    let free = match cal::parse_free(&a.free) {
+        Ok(f) => f,
+        Err(e) => return usage(e),
+    };
+    let mut targets = cal::Targets::default();
+    for t in &a.targets {
+        match cal::parse_target(t) {
+            Ok((k, v)) => targets.set(k, v),
+            Err(e) => return usage(e),
+        }
+    }
+    if let Some(p) = &a.target_curve {
+        match cal::read_curve_file(p) {
+            Ok(c) => targets.curve = Some(c),
+            Err(e) => return usage(e),
+        }
+    }
+    if targets == cal::Targets::default() {
+        return usage("give at least one --target or a --target-curve".into());
+    }
+    let name = match scenario::load(scenario_path, &a.set) {
+        Ok(l) => l.name(),
+        Err(e) => return usage(e.to_string()),
+    };
+    let out = a
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_calibration")));
+    let settings = cal::Settings {
+        free,
+        targets,
+        budget: a.budget,
+        tolerance: a.tolerance,
+        scale_first: a.scale_first,
+        confirm: a.confirm,
+        jobs: a.jobs.unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        }),
+        overrides: a.set,
+        start: None,
+        verbose: !a.quiet,
+    };
+    let result = match cal::calibrate(scenario_path, &settings) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if let Err(e) = cal::write_outputs(&result, &out) {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    println!("{}", cal::report(&result));
+    println!(
+        "outputs: {}, {}",
+        out.join("calibration.csv").display(),
+        out.join("calibrated.toml").display()
+    );
+    if result.converged {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
     }
 }
