@@ -83,6 +83,15 @@ impl Plugin for RotationPlugin {
     }
 }
 
+/// Schedules the systems the current [`ModelFeatures`] need but the scene did not plan for
+/// (a restored rotating sample in a scene built without rotation): rotation is never
+/// computed in the force kernel without being integrated.
+pub fn schedule_features(sim: &mut Simulation) {
+    if sim.world.resource::<ModelFeatures>().rotation && !sim.has_plugin("rotation") {
+        sim.add_plugin(RotationPlugin);
+    }
+}
+
 /// The standard set for a scene: broadphase, contacts, integration, statistics, and
 /// rotation only if the scene can rotate.
 pub struct DemPlugins {

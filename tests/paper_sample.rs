@@ -201,7 +201,12 @@ fn uniaxial(overrides: &[&str]) -> (Vec<f64>, Vec<f64>, Vec<f64>, Report) {
             .resource::<csbdem::systems::contact::model::ContactModels>();
         build::apply_contact_section(&c, &mut models);
         sim.world.insert_resource(models);
+        sim.world
+            .insert_resource(build::features(&models, s.motion.rotation));
+        csbdem::systems::schedule_features(&mut sim);
     }
+    // friction from the bond stage: the loading rotates the balls
+    assert!(sim.has_plugin("rotation"));
     let (_, failure) = run_protocol(&mut sim, &s, "uniaxial_small.toml", true, |_, _| Ok(()));
     assert!(failure.is_none(), "{failure:?}");
     let t = sim.world.resource::<Recorders>().tables[&TableKind::StressStrain].clone();

@@ -630,4 +630,5 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
         }
     }
     sim.reserve_wall_ids(state.next_wall_id);
+    crate::systems::schedule_features(sim);
 }

@@ -286,6 +286,7 @@ pub fn apply_stage_start(
         sim.world.insert_resource(models);
         sim.world
             .insert_resource(features(&models, s.motion.rotation));
+        crate::systems::schedule_features(sim);
         crate::systems::contact::refresh_stiffness(&mut sim.world);
     }
     if let Some(p) = &st.pack {
@@ -443,7 +444,10 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario, out_dir: Option<&std
                 .map(serde_json::Value::from)
                 .unwrap_or(serde_json::Value::Null),
         );
-        if let (Some((v, h)), Some(rho)) = (speed, s.bodies.density.map(|d| s.motion.inertial_density(d))) {
+        if let (Some((v, h)), Some(rho)) = (
+            speed,
+            s.bodies.density.map(|d| s.motion.inertial_density(d)),
+        ) {
             let rate = v / h;
             report.set("platen_speed_m_per_s", v);
             report.set("strain_rate_per_s", rate);
