@@ -1,4 +1,5 @@
-//! The command line: `csbdem run SCENARIO.toml [--out DIR] [--set key=value]... [--threads N] [--quiet]`.
+//! The command line: `csbdem run SCENARIO.toml [--out DIR] [--set key=value]... [--threads N]
+//! [--force] [--quiet]`, `csbdem run --resume DIR`, `csbdem sweep`, `csbdem bench`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,16 +21,26 @@ pub struct Cli {
 /// Subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Run a scenario file.
+    /// Run a scenario file (Ctrl-C or SIGTERM: finish the step, write a checkpoint and the
+    /// outputs so far, exit with status 130).
     Run {
         /// The scenario (TOML).
-        scenario: PathBuf,
+        #[arg(required_unless_present = "resume")]
+        scenario: Option<PathBuf>,
         /// Output folder (default: out/<scenario name>).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override a scenario key, e.g. `--set contact.ball_ball.rsc=0.2` (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// Continue the run whose checkpoint.csbs is in DIR, bit for bit as if never
+        /// interrupted. The scenario comes from the checkpoint (as first run, overrides
+        /// included), not from the file on disk: editing the file does not change a resumed run.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scenario", "out", "set", "force"])]
+        resume: Option<PathBuf>,
+        /// Overwrite the outputs in an output folder that already holds files.
+        #[arg(long)]
+        force: bool,
         /// Worker threads (default: all cores); results do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
@@ -104,6 +115,8 @@ pub fn main() -> ExitCode {
             scenario,
             out,
             set,
+            resume,
+            force,
             threads,
             quiet,
         } => {
@@ -111,25 +124,46 @@ pub fn main() -> ExitCode {
                 eprintln!("error: --threads must be at least 1");
                 return ExitCode::from(2);
             }
-            let loaded = match scenario::load(&scenario, &set) {
-                Ok(l) => l,
-                Err(e) => {
-                    eprintln!("error: {e}");
+            let (loaded, out_dir) = match (&resume, &scenario) {
+                (Some(dir), _) => (None, dir.clone()),
+                (None, Some(path)) => {
+                    let loaded = match scenario::load(path, &set) {
+                        Ok(l) => l,
+                        Err(e) => {
+                            eprintln!("error: {e}");
+                            return ExitCode::from(2);
+                        }
+                    };
+                    let out_dir = out
+                        .clone()
+                        .unwrap_or_else(|| PathBuf::from("out").join(loaded.name()));
+                    if let Err(e) = runner::check_output_folder(&out_dir, force) {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(2);
+                    }
+                    (Some(loaded), out_dir)
+                }
+                (None, None) => {
+                    eprintln!("error: give a scenario file or --resume DIR");
                     return ExitCode::from(2);
                 }
             };
-            let out_dir = out.unwrap_or_else(|| PathBuf::from("out").join(loaded.name()));
+            install_interrupt_handler();
             let opts = RunOptions {
                 out_dir: out_dir.clone(),
                 threads,
                 quiet,
             };
-            match runner::run(&loaded, &opts) {
+            let result = match &loaded {
+                Some(l) => runner::run(l, &opts),
+                None => runner::resume(&opts),
+            };
+            match result {
                 Ok(summary) => {
                     if !quiet {
                         println!(
                             "{}: {} balls, {} steps, {:.3} s simulated, {:.2} s wall; outputs in {}",
-                            loaded.name(),
+                            summary["scenario"].as_str().unwrap_or("run"),
                             summary["balls"],
                             summary["steps"],
                             summary["simulated_time_s"].as_f64().unwrap_or(0.0),
@@ -139,6 +173,14 @@ pub fn main() -> ExitCode {
                     }
                     ExitCode::SUCCESS
                 }
+                Err(e @ runner::RunError::Interrupted { .. }) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(INTERRUPTED_EXIT)
+                }
+                Err(e @ runner::RunError::Checkpoint(_)) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
                 Err(e) => {
                     eprintln!("error: {e}");
                     eprintln!("outputs written so far are in {}", out_dir.display());
@@ -146,6 +188,24 @@ pub fn main() -> ExitCode {
                 }
             }
         }
+    }
+}
+
+/// Exit status of a run stopped by Ctrl-C or SIGTERM (after writing its checkpoint).
+pub const INTERRUPTED_EXIT: u8 = 130;
+
+/// Ctrl-C and SIGTERM ask the run to stop after its step ([`runner::request_interrupt`]);
+/// a second one stops the process at once, without a checkpoint.
+fn install_interrupt_handler() {
+    let result = ctrlc::set_handler(|| {
+        if runner::request_interrupt() {
+            eprintln!("\nsecond interrupt: stopping now, without a checkpoint");
+            std::process::exit(i32::from(INTERRUPTED_EXIT));
+        }
+        eprintln!("\ninterrupt: finishing the step, then writing a checkpoint and the outputs");
+    });
+    if let Err(e) = result {
+        eprintln!("warning: Ctrl-C will not write a checkpoint: {e}");
     }
 }
 

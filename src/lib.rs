@@ -19,6 +19,7 @@ pub mod systems;
 pub use simulation::{BallSpec, Plugin, Simulation, StepSystems, WallSpec};
 pub mod analysis;
 pub mod bench;
+pub mod checkpoint;
 pub mod cli;
 pub mod runner;
 pub mod scenario;

@@ -3,12 +3,21 @@
 //! Outputs go to one folder: `summary.json` and one CSV (and chart) per recorded table. They
 //! are written atomically at every stage end and when a run stops early, so a failure loses
 //! nothing already measured.
+//!
+//! Long runs survive interruption: with `output.checkpoint_every` a [`crate::checkpoint`]
+//! is written every so many steps, and on Ctrl-C or SIGTERM ([`request_interrupt`]) the run
+//! finishes the step, writes a checkpoint and its outputs and stops with
+//! [`RunError::Interrupted`]; [`resume`] continues it bit for bit.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use bevy_ecs::prelude::*;
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value, json};
+
+use crate::checkpoint::{self, Checkpoint};
 
 use crate::components::*;
 use crate::resources::{Diagnosis, SimClock, TimeStep};
@@ -48,6 +57,19 @@ pub enum RunError {
     },
     /// Files could not be written.
     Io(String),
+    /// Ctrl-C or SIGTERM: the step was finished, a checkpoint and the outputs so far written.
+    Interrupted {
+        /// The output folder (`csbdem run --resume` it).
+        dir: PathBuf,
+        /// Steps taken in the whole run.
+        step: u64,
+        /// Stage the run was in.
+        stage: String,
+    },
+    /// The output folder already holds files and neither `--force` nor `--resume` was given.
+    OutputExists(PathBuf),
+    /// A checkpoint could not be read or does not fit this build (names the file).
+    Checkpoint(String),
 }
 
 impl std::fmt::Display for RunError {
@@ -60,6 +82,19 @@ impl std::fmt::Display for RunError {
                 "stage `{stage}` did not reach its end condition within {steps} steps (max_steps)"
             ),
             RunError::Io(e) => write!(f, "{e}"),
+            RunError::Interrupted { dir, step, stage } => write!(
+                f,
+                "interrupted at step {step} (stage `{stage}`); checkpoint and outputs so far written in {}; continue with `csbdem run --resume {}`",
+                dir.display(),
+                dir.display()
+            ),
+            RunError::OutputExists(dir) => write!(
+                f,
+                "the output folder {} already holds files; give --force to overwrite them, --out for another folder, or --resume {} to continue its checkpoint",
+                dir.display(),
+                dir.display()
+            ),
+            RunError::Checkpoint(e) => write!(f, "{e}"),
         }
     }
 }
@@ -69,8 +104,35 @@ impl std::error::Error for RunError {}
 /// Default step budget of a stage whose condition is not a step count.
 pub const DEFAULT_MAX_STEPS: u64 = 50_000_000;
 
-/// Runs a loaded scenario; returns the summary that was written.
-pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
+static INTERRUPT: AtomicBool = AtomicBool::new(false);
+
+/// Asks every run in this process to stop after its current step, writing a checkpoint and
+/// its outputs (what the Ctrl-C / SIGTERM handler calls). Returns whether it was already
+/// asked. The request stays for the life of the process: every later run stops too.
+pub fn request_interrupt() -> bool {
+    INTERRUPT.swap(true, Ordering::SeqCst)
+}
+
+/// Whether [`request_interrupt`] was called.
+pub fn interrupt_requested() -> bool {
+    INTERRUPT.load(Ordering::SeqCst)
+}
+
+/// Refuses an output folder that exists and is not empty, unless `force`: outputs of an
+/// earlier run are never overwritten by accident.
+pub fn check_output_folder(dir: &Path, force: bool) -> Result<(), RunError> {
+    if force {
+        return Ok(());
+    }
+    let occupied = std::fs::read_dir(dir).is_ok_and(|mut entries| entries.next().is_some());
+    if occupied {
+        Err(RunError::OutputExists(dir.into()))
+    } else {
+        Ok(())
+    }
+}
+
+fn pool_and_folder(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(n) = opts.threads {
         builder = builder.num_threads(n);
@@ -84,12 +146,60 @@ pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError
             opts.out_dir.display()
         ))
     })?;
+    Ok(pool)
+}
+
+/// Runs a loaded scenario; returns the summary that was written. A checkpoint left in the
+/// folder by an earlier run is removed first, so `--resume` never continues a stale one.
+pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
+    let pool = pool_and_folder(opts)?;
+    let stale = opts.out_dir.join(checkpoint::FILE_NAME);
+    if stale.exists() {
+        std::fs::remove_file(&stale)
+            .map_err(|e| RunError::Io(format!("cannot remove {}: {e}", stale.display())))?;
+    }
     let threads = pool.current_num_threads();
-    pool.install(|| execute(loaded, opts, threads))
+    pool.install(|| {
+        let sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
+        execute(sim, loaded, opts, threads, RunPosition::default(), &[])
+    })
+}
+
+/// Continues the run whose checkpoint is in `opts.out_dir` (`csbdem run --resume DIR`),
+/// from the scenario stored in the checkpoint; the result equals the uninterrupted run's bit
+/// for bit (wall-clock times aside).
+pub fn resume(opts: &RunOptions) -> Result<Value, RunError> {
+    let path = opts.out_dir.join(checkpoint::FILE_NAME);
+    let ck = Checkpoint::read(&path).map_err(RunError::Checkpoint)?;
+    let loaded = ck.scenario().map_err(RunError::Scenario)?;
+    let pool = pool_and_folder(opts)?;
+    let threads = pool.current_num_threads();
+    pool.install(|| {
+        let mut empty = loaded.scenario.clone();
+        empty.bodies.balls.clear();
+        empty.bodies.walls.clear();
+        let mut sim = build::simulation(&empty);
+        ck.restore_into(&mut sim)
+            .map_err(|e| RunError::Checkpoint(format!("{}: {e}", path.display())))?;
+        execute(sim, &loaded, opts, threads, ck.position, &ck.stages)
+    })
+}
+
+/// Where the protocol stands: what a checkpoint saves and a resumed run starts from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunPosition {
+    /// Index of the current stage.
+    pub stage: usize,
+    /// Whether the stage's start actions were applied (a resumed run does not repeat them).
+    pub started: bool,
+    /// Steps taken in the stage.
+    pub steps: u64,
+    /// Simulated time when the stage started, s.
+    pub start_time: f64,
 }
 
 /// What one stage did.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageRecord {
     /// Stage name.
     pub name: String,
@@ -108,20 +218,84 @@ pub fn run_protocol(
     s: &Scenario,
     file: &str,
     quiet: bool,
+    on_stage_end: impl FnMut(&mut Simulation, &[StageRecord]) -> Result<(), RunError>,
+) -> (Vec<StageRecord>, Option<RunError>) {
+    let no_pause = |_: &mut Simulation, _: RunPosition, _: &[StageRecord]| Ok(());
+    run_protocol_from(
+        sim,
+        s,
+        file,
+        quiet,
+        RunPosition::default(),
+        &[],
+        no_pause,
+        on_stage_end,
+    )
+}
+
+/// [`run_protocol`] from `from` (a checkpoint's position, with the records `done` of the
+/// stages finished before it); a started stage continues without repeating its start
+/// actions. `between` is called after every step that did not end its stage and before
+/// every stage but the first, with where the run stands: it writes checkpoints, and an
+/// error from it stops the run (an interruption).
+#[allow(clippy::too_many_arguments)]
+pub fn run_protocol_from(
+    sim: &mut Simulation,
+    s: &Scenario,
+    file: &str,
+    quiet: bool,
+    from: RunPosition,
+    done: &[StageRecord],
+    mut between: impl FnMut(&mut Simulation, RunPosition, &[StageRecord]) -> Result<(), RunError>,
     mut on_stage_end: impl FnMut(&mut Simulation, &[StageRecord]) -> Result<(), RunError>,
 ) -> (Vec<StageRecord>, Option<RunError>) {
     let mut progress = Progress::new(quiet);
-    let mut stages = Vec::new();
+    let mut stages = done.to_vec();
     let mut failure = None;
-    for (i, st) in s.stages.iter().enumerate() {
-        if let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
-            failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
-            break;
+    for (i, st) in s.stages.iter().enumerate().skip(from.stage) {
+        let resumed = i == from.stage && from.started;
+        if i > from.stage || (i > 0 && !resumed) {
+            let here = RunPosition {
+                stage: i,
+                started: false,
+                steps: 0,
+                start_time: sim.time(),
+            };
+            if let Err(e) = between(sim, here, &stages) {
+                failure = Some(e);
+                break;
+            }
         }
-        let t0 = sim.time();
+        let (t0, k0) = if resumed {
+            (from.start_time, from.steps)
+        } else {
+            if let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
+                failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
+                break;
+            }
+            (sim.time(), 0)
+        };
         let stage_start = Instant::now();
         let result = match &st.until {
-            Some(until) => run_stage(sim, until, st.max_steps, &st.name, &mut progress),
+            Some(until) => {
+                let mut pause = |sim: &mut Simulation, k: u64| {
+                    let here = RunPosition {
+                        stage: i,
+                        started: true,
+                        steps: k,
+                        start_time: t0,
+                    };
+                    between(sim, here, &stages)
+                };
+                let run = StageRun {
+                    until,
+                    max_steps: st.max_steps,
+                    name: &st.name,
+                    t0,
+                    k0,
+                };
+                run_stage(sim, &run, &mut progress, &mut pause)
+            }
             None => Ok(0),
         };
         let steps = match result {
@@ -147,12 +321,39 @@ pub fn run_protocol(
     (stages, failure)
 }
 
-fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result<Value, RunError> {
+/// Runs the protocol of `loaded` on `sim` from `from`, with checkpoints and interruption,
+/// writing the outputs at every stage end and when it stops.
+fn execute(
+    mut sim: Simulation,
+    loaded: &LoadedScenario,
+    opts: &RunOptions,
+    threads: usize,
+    from: RunPosition,
+    done: &[StageRecord],
+) -> Result<Value, RunError> {
     let s = &loaded.scenario;
     let file = loaded.path.display().to_string();
     let started = Instant::now();
-    let mut sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
-    let (stages, failure) = run_protocol(&mut sim, s, &file, opts.quiet, |sim, stages| {
+    let every = s.output.checkpoint_every;
+    let ck_path = opts.out_dir.join(checkpoint::FILE_NAME);
+    let between = |sim: &mut Simulation, at: RunPosition, stages: &[StageRecord]| {
+        let interrupted = interrupt_requested();
+        let periodic = at.started && every.is_some_and(|n| sim.steps().is_multiple_of(n));
+        if interrupted || periodic {
+            Checkpoint::capture(sim, loaded, at, stages)
+                .and_then(|ck| ck.write(&ck_path))
+                .map_err(RunError::Io)?;
+        }
+        if interrupted {
+            return Err(RunError::Interrupted {
+                dir: opts.out_dir.clone(),
+                step: sim.steps(),
+                stage: s.stages[at.stage].name.clone(),
+            });
+        }
+        Ok(())
+    };
+    let on_stage_end = |sim: &mut Simulation, stages: &[StageRecord]| {
         let index = stages.len() - 1;
         if let Some(name) = &s.stages[index].save_sample {
             let path = opts.out_dir.join(name);
@@ -173,7 +374,17 @@ fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result
             crate::systems::output::cycles::write_cycle_outputs(&mut sim.world, &opts.out_dir);
         }
         write_outputs(sim, loaded, opts, threads, stages, started, None).map(|_| ())
-    });
+    };
+    let (stages, failure) = run_protocol_from(
+        &mut sim,
+        s,
+        &file,
+        opts.quiet,
+        from,
+        done,
+        between,
+        on_stage_end,
+    );
     let summary = write_outputs(
         &mut sim,
         loaded,
@@ -189,24 +400,36 @@ fn execute(loaded: &LoadedScenario, opts: &RunOptions, threads: usize) -> Result
     }
 }
 
-/// Steps one stage until its condition holds; returns the steps taken.
+/// One stage to step: its end condition, budget, and where it starts.
+struct StageRun<'a> {
+    until: &'a Until,
+    max_steps: Option<u64>,
+    name: &'a str,
+    /// Simulated time at the stage start, s.
+    t0: f64,
+    /// Steps already taken in the stage (a resumed run).
+    k0: u64,
+}
+
+/// Steps one stage until its condition holds; returns the steps taken. `pause` runs after
+/// every step that does not end the stage, with the steps taken so far.
 fn run_stage(
     sim: &mut Simulation,
-    until: &Until,
-    max_steps: Option<u64>,
-    name: &str,
+    stage: &StageRun,
     progress: &mut Progress,
+    pause: &mut impl FnMut(&mut Simulation, u64) -> Result<(), RunError>,
 ) -> Result<u64, RunError> {
-    let budget = max_steps.or(until.steps).unwrap_or(DEFAULT_MAX_STEPS);
-    let t0 = sim.time();
+    let (until, name, t0) = (stage.until, stage.name, stage.t0);
+    let budget = stage.max_steps.or(until.steps).unwrap_or(DEFAULT_MAX_STEPS);
     let mut first_ratio: Option<f64> = None;
-    for k in 1..=budget {
+    for k in stage.k0 + 1..=budget {
         sim.step().map_err(RunError::Unstable)?;
         let (done, fraction) = condition(sim, until, k, t0, &mut first_ratio);
         progress.update(name, fraction);
         if done {
             return Ok(k);
         }
+        pause(sim, k)?;
     }
     if until.steps.is_some() {
         return Ok(budget);

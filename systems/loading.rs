@@ -7,7 +7,7 @@ use bevy_ecs::prelude::*;
 use crate::components::*;
 
 /// The specimen under test: its platens and initial dimensions, fixed when loading begins.
-#[derive(Resource, Clone, Debug, PartialEq)]
+#[derive(Resource, Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Specimen {
     /// Top platen (moves).
     pub top: WallId,

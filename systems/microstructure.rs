@@ -38,7 +38,7 @@ use crate::table::single_chunk;
 const STRAIN_TOLERANCE: f64 = 1e-9;
 
 /// Where the layers are cut: the undeformed specimen's vertical extent.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LayerGeometry {
     /// Bottom of the specimen (bottom platen), m.
     pub z_lo: f64,
@@ -49,7 +49,7 @@ pub struct LayerGeometry {
 }
 
 /// What the current stage asks for, and how far it got.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SnapshotPlan {
     /// Stage name, to label the snapshots.
     pub stage: String,
@@ -66,7 +66,7 @@ pub struct SnapshotPlan {
 }
 
 /// The statistics of one snapshot.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Snapshot {
     /// Stage it was taken in.
     pub stage: String,
@@ -103,7 +103,7 @@ pub struct Snapshot {
 }
 
 /// The fields of one ParaView frame: balls as points, contacts as lines between them.
-#[derive(Clone, Debug, PartialEq, Default)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, Default)]
 pub struct VtkFrame {
     /// Frame number (file suffix).
     pub index: usize,
@@ -140,7 +140,7 @@ pub struct VtkFrame {
 }
 
 /// A frame's time and strain, for the `.pvd` series.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameRecord {
     /// Frame number.
     pub index: usize,
@@ -151,7 +151,7 @@ pub struct FrameRecord {
 }
 
 /// Snapshots taken so far, frames not yet written, and what the writer has done.
-#[derive(Resource, Default, Debug, Clone, PartialEq)]
+#[derive(Resource, Default, Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Snapshots {
     /// The current stage's plan; `None` in stages without snapshots.
     pub plan: Option<SnapshotPlan>,

@@ -155,7 +155,7 @@ pub fn box_walls(edge: f64) -> Vec<WallSpec> {
 }
 
 /// Radius growth in progress: final radii by ball row and the schedule of increments.
-#[derive(Resource, Clone, Debug, PartialEq)]
+#[derive(Resource, Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RadiusGrowth {
     /// Final radius of each ball row.
     pub target: Vec<f64>,

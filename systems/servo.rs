@@ -21,7 +21,7 @@ use crate::systems::broadphase::ContactAdjacency;
 use crate::table::single_chunk;
 
 /// The stress a servo aims at as a function of time, Pa (compression positive).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum StressTarget {
     /// A fixed stress.
     Constant(f64),
@@ -72,7 +72,7 @@ impl StressTarget {
 }
 
 /// The servo's settings and its last reading; present while a stage drives a wall by stress.
-#[derive(Resource, Clone, Debug, PartialEq)]
+#[derive(Resource, Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ServoControl {
     /// The wall driven.
     pub wall: WallId,

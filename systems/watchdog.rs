@@ -17,7 +17,9 @@ use crate::resources::{Gravity, Health, SimClock, TimeStep};
 use crate::simulation::{Plugin, Simulation, StepSystems};
 
 /// What the watchdog remembers between measurements.
-#[derive(Resource, Clone, Copy, Debug, Default, PartialEq)]
+#[derive(
+    Resource, Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize,
+)]
 pub struct EnergyWatch {
     /// Largest total energy measured since the work input stopped, J.
     pub last_total: Option<f64>,

@@ -1,10 +1,19 @@
 //! Scenario files: every good file (the shipped `scenarios/` and `tests/good/`) loads; every
 //! bad file under `tests/bad/` is refused with the message fragment on its first line
-//! (`# expect: ...`), which names the key or the file.
+//! (`# expect: ...`, parts separated by ` ... ` appear in that order), which names the key
+//! or the file. A file that validates is also built
+//! into a simulation, which reads the sample or `x y z r` file it names: a missing or
+//! corrupt file is refused there, with the key and that file's name.
 
 use std::path::{Path, PathBuf};
 
-use csbdem::scenario;
+use csbdem::scenario::{self, ScenarioError, build};
+
+/// Loads and builds: every error a scenario can produce before its first step.
+fn load_and_build(f: &Path) -> Result<(), ScenarioError> {
+    let loaded = scenario::load(f, &[])?;
+    build::simulation_for(&loaded).map(|_| ())
+}
 
 fn toml_files(dir: &str) -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
@@ -15,6 +24,18 @@ fn toml_files(dir: &str) -> Vec<PathBuf> {
         .collect();
     files.sort();
     files
+}
+
+/// Whether `msg` contains the parts of `expect` split at ` ... `, in that order.
+fn in_order(msg: &str, expect: &str) -> bool {
+    let mut rest = msg;
+    for part in expect.split(" ... ") {
+        match rest.find(part) {
+            Some(i) => rest = &rest[i + part.len()..],
+            None => return false,
+        }
+    }
+    true
 }
 
 #[test]
@@ -47,12 +68,12 @@ fn bad_files_are_refused_with_their_message() {
             .and_then(|l| l.strip_prefix("# expect: "))
             .unwrap_or_else(|| panic!("{} lacks its `# expect:` line", f.display()))
             .trim();
-        match scenario::load(&f, &[]) {
+        match load_and_build(&f) {
             Ok(_) => panic!("{} was accepted", f.display()),
             Err(e) => {
                 let msg = e.to_string();
                 assert!(
-                    msg.contains(expect),
+                    in_order(&msg, expect),
                     "{}:\n  got:      {msg}\n  expected: {expect}",
                     f.display()
                 );

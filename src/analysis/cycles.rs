@@ -18,7 +18,7 @@ pub struct Sample {
 }
 
 /// Measurements of one complete loading cycle.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Cycle {
     /// 1-based cycle number `k`; the cycle spans `[t_start + (k-1) T, t_start + k T)`.
     pub index: usize,

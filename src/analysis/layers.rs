@@ -10,7 +10,7 @@
 //! non-finite bounds) gives empty results.
 
 /// Radial displacement statistics of one layer, for bulge profiles.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LayerMean {
     /// Bottom of the layer.
     pub z_lo: f64,

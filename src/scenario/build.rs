@@ -443,7 +443,10 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario, out_dir: Option<&std
                 .map(serde_json::Value::from)
                 .unwrap_or(serde_json::Value::Null),
         );
-        if let (Some((v, h)), Some(rho)) = (speed, s.bodies.density.map(|d| s.motion.inertial_density(d))) {
+        if let (Some((v, h)), Some(rho)) = (
+            speed,
+            s.bodies.density.map(|d| s.motion.inertial_density(d)),
+        ) {
             let rate = v / h;
             report.set("platen_speed_m_per_s", v);
             report.set("strain_rate_per_s", rate);

@@ -44,6 +44,19 @@ pub struct Scenario {
     /// The protocol.
     #[serde(rename = "stage", default)]
     pub stages: Vec<Stage>,
+    /// How the run writes its outputs (checkpoints).
+    #[serde(default)]
+    pub output: OutputSection,
+}
+
+/// How a run writes its outputs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSection {
+    /// Write `checkpoint.csbs` in the output folder every this many steps (of the run's
+    /// clock), so `csbdem run --resume DIR` can continue from it; none when absent.
+    #[serde(default)]
+    pub checkpoint_every: Option<u64>,
 }
 
 /// Bodies present at the start.

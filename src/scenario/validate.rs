@@ -125,6 +125,7 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
         in_range("contact.viscous.shear", v.shear, 0.0, 1.0, false)?;
     }
     motion(&s.motion)?;
+    output(&s.output)?;
     if s.stages.is_empty() {
         return Err((
             "stage".into(),
@@ -338,6 +339,16 @@ fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
             )
         })?;
         in_range(&format!("{k}.rsc"), rsc, 0.0, 1.0, false)?;
+    }
+    Ok(())
+}
+
+fn output(o: &OutputSection) -> Result<(), Failure> {
+    if o.checkpoint_every == Some(0) {
+        return Err((
+            "output.checkpoint_every".into(),
+            "0 is not allowed: give a number of steps >= 1, or leave the key out".into(),
+        ));
     }
     Ok(())
 }

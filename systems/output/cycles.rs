@@ -20,7 +20,7 @@ use crate::scenario::TableKind;
 use crate::systems::servo::{ServoControl, StressTarget};
 
 /// What the last cyclic stage measured (kept for the files and for tests).
-#[derive(Resource, Clone, Debug, Default, PartialEq)]
+#[derive(Resource, Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CycleAnalysis {
     /// The complete cycles, in order.
     pub cycles: Vec<Cycle>,
