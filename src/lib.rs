@@ -20,6 +20,7 @@ pub use simulation::{BallSpec, Plugin, Simulation, StepSystems, WallSpec};
 pub mod analysis;
 pub mod bench;
 pub mod calibrate;
+pub mod checkpoint;
 pub mod cli;
 pub mod runner;
 pub mod scenario;
