@@ -17,8 +17,7 @@
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::Path;
 
 /// VTK cell type id of a single-point cell (one per ball).
 pub const VTK_VERTEX: u8 = 1;
@@ -432,35 +431,12 @@ fn escape(s: &str) -> String {
     out
 }
 
-/// Writes via `<dir>/.<name>.<pid>.<n>.tmp`, syncs, then renames onto
-/// `path`; the temporary is removed if anything fails.
+/// Atomic, streamed writes are the output module's own.
 fn atomic_write(
     path: &Path,
     body: impl FnOnce(&mut BufWriter<File>) -> io::Result<()>,
 ) -> io::Result<()> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let name = path
-        .file_name()
-        .ok_or_else(|| invalid_input(format!("{} has no file name", path.display())))?;
-    let tmp: PathBuf = path.with_file_name(format!(
-        ".{}.{}.{}.tmp",
-        name.to_string_lossy(),
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let with_path =
-        |e: io::Error| io::Error::new(e.kind(), format!("writing {}: {e}", path.display()));
-    let result = (|| {
-        let mut w = BufWriter::new(File::create(&tmp)?);
-        body(&mut w)?;
-        let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(with_path)
+    super::atomic::write_with(path, body)
 }
 
 // ---------------------------------------------------------------- reading
@@ -832,6 +808,7 @@ fn parse_pvd(text: &str) -> Result<Vec<PvdEntry>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::PathBuf;
 
     fn scratch(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("csbdem_vtk_tests_{}", std::process::id()));
