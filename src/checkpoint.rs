@@ -226,13 +226,11 @@ impl Checkpoint {
     /// The checkpoint file bytes: header, then the postcard payload.
     pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
         let payload = postcard::to_stdvec(self).map_err(|e| e.to_string())?;
-        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
-        out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&fnv1a64(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Ok(out)
+        Ok(crate::sample::state::framed(
+            &MAGIC,
+            FORMAT_VERSION,
+            &payload,
+        ))
     }
 
     /// Reads checkpoint bytes; `path` names the file in the error.

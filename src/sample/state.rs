@@ -429,13 +429,7 @@ impl SampleState {
     /// The sample file bytes: header, then the postcard payload.
     pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
         let payload = postcard::to_stdvec(self).map_err(|e| e.to_string())?;
-        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
-        out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&fnv1a64(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Ok(out)
+        Ok(framed(&MAGIC, FORMAT_VERSION, &payload))
     }
 
     /// Reads sample file bytes; `path` only names the file in errors.
@@ -631,4 +625,16 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
     }
     sim.reserve_wall_ids(state.next_wall_id);
     crate::systems::schedule_features(sim);
+}
+
+/// A file frame shared by sample and checkpoint files: 8-byte magic, u32 format version,
+/// u64 payload length, u64 FNV-1a checksum of the payload (all little-endian), the payload.
+pub fn framed(magic: &[u8; 8], version: u32, payload: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+    out.extend_from_slice(magic);
+    out.extend_from_slice(&version.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&fnv1a64(payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    out
 }
