@@ -503,3 +503,97 @@ pub fn peak_memory_bytes() -> Option<u64> {
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
 }
+
+/// One timing of the paper scene's loading stage.
+#[derive(Clone, Debug)]
+pub struct PaperTiming {
+    /// Ball scale of the sample.
+    pub scale: f64,
+    /// Worker threads.
+    pub threads: usize,
+    /// Balls.
+    pub balls: usize,
+    /// Force-carrying contacts at the end.
+    pub contacts: usize,
+    /// Timed loading steps.
+    pub steps: u64,
+    /// Loading, ns per ball per step.
+    pub ns_per_particle_step: f64,
+    /// Loading, ns per force-carrying contact per step.
+    pub ns_per_contact_step: f64,
+    /// Checksum of the final state.
+    pub checksum: u64,
+}
+
+/// The paper's CSB scene under uniaxial loading (scenarios/uniaxial.toml at `scale`): the
+/// sample is packed once with a step cap (`pack_steps`; the full packing to a ratio of 1e-4
+/// is what `run` does and takes far longer), bonded and released for 200 steps; then `steps`
+/// loading steps (top platen at the scenario's speed, CSB with friction and rotation) are
+/// timed at each thread count from the same restored state.
+pub fn paper_timings(
+    root: &Path,
+    scale: f64,
+    pack_steps: u64,
+    steps: u64,
+    threads: &[usize],
+) -> Result<Vec<PaperTiming>, String> {
+    use crate::runner::run_protocol;
+    use crate::scenario::{self, build};
+    let path = root.join("scenarios/uniaxial.toml");
+    let overrides = [
+        format!("stage.pack.pack.scale={scale}"),
+        format!("stage.pack.pack.grow_steps={}", (pack_steps / 2).max(1)),
+        format!("stage.pack.until={{ steps = {pack_steps} }}"),
+        "stage.release.until={ steps = 200 }".to_string(),
+        format!("stage.load.until={{ steps = {steps} }}"),
+    ];
+    let loaded = scenario::load(&path, &overrides).map_err(|e| e.to_string())?;
+    let s = &loaded.scenario;
+    let load_at = s
+        .stages
+        .iter()
+        .position(|st| st.name == "load")
+        .ok_or("scenarios/uniaxial.toml has no `load` stage")?;
+    // pack, bond and release once
+    let mut prep = s.clone();
+    prep.stages.truncate(load_at);
+    let mut sim = build::simulation(s);
+    let (_, failure) = run_protocol(&mut sim, &prep, "uniaxial.toml", true, |_, _| Ok(()));
+    if let Some(f) = failure {
+        return Err(f.to_string());
+    }
+    let state = crate::sample::SampleState::from_simulation(&mut sim);
+    let mut load = s.clone();
+    load.stages.drain(0..load_at);
+    let mut out = Vec::new();
+    for &n in threads {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build()
+            .map_err(|e| e.to_string())?;
+        let timing = pool.install(|| -> Result<PaperTiming, String> {
+            let mut sim = build::simulation(s);
+            crate::sample::restore(&mut sim, &state);
+            let (stages, failure) =
+                run_protocol(&mut sim, &load, "uniaxial.toml", true, |_, _| Ok(()));
+            if let Some(f) = failure {
+                return Err(f.to_string());
+            }
+            let wall = stages.first().map(|r| r.wall_seconds).unwrap_or(0.0);
+            let balls = sim.ball_count();
+            let contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
+            Ok(PaperTiming {
+                scale,
+                threads: n,
+                balls,
+                contacts,
+                steps,
+                ns_per_particle_step: wall * 1e9 / (steps as f64 * balls.max(1) as f64),
+                ns_per_contact_step: wall * 1e9 / (steps as f64 * contacts.max(1) as f64),
+                checksum: state_checksum(&mut sim.world),
+            })
+        })?;
+        out.push(timing);
+    }
+    Ok(out)
+}

@@ -112,8 +112,9 @@ pub enum Command {
     },
     /// Time fixed scenes and print `key=value` figures.
     Bench {
-        /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction)
-        /// or `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history).
+        /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction),
+        /// `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history) or
+        /// `paper` (the CSB uniaxial loading at ball scales 1.5 and 1.0).
         #[arg(long, default_value = "core")]
         scene: String,
         /// Thread counts to time (default: 1 and 2).
@@ -300,8 +301,9 @@ fn bench(
     match scene {
         "core" => {}
         "peer" => return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out),
+        "paper" => return bench_paper(root, &threads, steps.unwrap_or(500)),
         _ => {
-            eprintln!("error: unknown scene `{scene}`; scenes: core, peer");
+            eprintln!("error: unknown scene `{scene}`; scenes: core, peer, paper");
             return ExitCode::from(2);
         }
     }
@@ -328,6 +330,34 @@ fn bench(
                     eprintln!("error: {e}");
                     return ExitCode::FAILURE;
                 }
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
+/// 1.5 and 1.0, at each thread count.
+fn bench_paper(root: &std::path::Path, threads: &[usize], steps: u64) -> ExitCode {
+    for (scale, label) in [(1.5, "s15"), (1.0, "s10")] {
+        match crate::bench::paper_timings(root, scale, 3000, steps, threads) {
+            Ok(ts) => {
+                for t in ts {
+                    let p = format!("csbdem_paper_{label}_t{}", t.threads);
+                    println!("{p}_balls={}", t.balls);
+                    println!("{p}_contacts={}", t.contacts);
+                    println!(
+                        "{p}_steps={} (loading, after a 3000-step capped packing, bonding and 200 release steps)",
+                        t.steps
+                    );
+                    println!("{p}_ns_per_particle_step={:.2}", t.ns_per_particle_step);
+                    println!("{p}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
+                    println!("{p}_checksum={:016x}", t.checksum);
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
             }
         }
     }
