@@ -11,7 +11,7 @@ use glam::DVec3;
 
 use crate::components::*;
 use crate::resources::{LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
-use crate::simulation::{BallSpec, Simulation, WallSpec};
+use crate::simulation::{BallSpec, Simulation};
 use crate::systems::DemPlugins;
 use crate::systems::contact::model::{
     ContactModel, ContactModels, HookeHistoryParams, LinearParams,
@@ -118,16 +118,7 @@ pub fn core_scene(root: &Path, shear: bool, rotation: bool) -> Result<Simulation
         rotation,
         measure_every: 1_000_000,
     });
-    for w in box_walls(0.01) {
-        sim.spawn_wall(w);
-    }
-    sim.spawn_balls(balls.iter().map(|(p, r)| BallSpec {
-        position: *p,
-        radius: *r,
-        density: 2500.0,
-        velocity: DVec3::ZERO,
-        motion: BallMotion::Free,
-    }));
+    spawn_packing(&mut sim, &balls, 0.01);
     // compress a little so the packing carries load: the top wall moves down
     if let Some(top) = sim.wall_by_name("z+")
         && let Some(mut v) = sim.world.get_mut::<WallVelocity>(top)
@@ -244,12 +235,18 @@ pub fn print(prefix: &str, t: &Timing) {
     println!("{prefix}_checksum={:016x}", t.checksum);
 }
 
-/// Spawns the balls of a wall box for other scenes.
-pub fn spawn_box(sim: &mut Simulation, edge: f64) -> Vec<WallId> {
-    box_walls(edge)
-        .into_iter()
-        .map(|w: WallSpec| sim.spawn_wall(w))
-        .collect()
+/// The shipped packing's scenes: a closed box of six walls and the balls, density 2500.
+pub fn spawn_packing(sim: &mut Simulation, balls: &[(DVec3, f64)], edge: f64) {
+    for w in box_walls(edge) {
+        sim.spawn_wall(w);
+    }
+    sim.spawn_balls(balls.iter().map(|(p, r)| BallSpec {
+        position: *p,
+        radius: *r,
+        density: 2500.0,
+        velocity: DVec3::ZERO,
+        motion: BallMotion::Free,
+    }));
 }
 
 /// Edge of the peer scene's box, m (`lammps/in.bench`: `L`).
@@ -304,16 +301,7 @@ pub fn peer_scene(root: &Path) -> Result<Simulation, String> {
         rotation: true,
         measure_every: 1_000_000,
     });
-    for w in box_walls(PEER_EDGE) {
-        sim.spawn_wall(w);
-    }
-    sim.spawn_balls(balls.iter().map(|(p, r)| BallSpec {
-        position: *p,
-        radius: *r,
-        density: 2500.0,
-        velocity: DVec3::ZERO,
-        motion: BallMotion::Free,
-    }));
+    spawn_packing(&mut sim, &balls, PEER_EDGE);
     let top = sim
         .wall_by_name("z+")
         .ok_or_else(|| "the box has no `z+` wall".to_string())?;
@@ -596,4 +584,20 @@ pub fn paper_timings(
         out.push(timing);
     }
     Ok(out)
+}
+
+/// Prints a paper-scene timing as `prefix_key=value` lines.
+pub fn print_paper(prefix: &str, t: &PaperTiming) {
+    println!("{prefix}_balls={}", t.balls);
+    println!("{prefix}_contacts={}", t.contacts);
+    println!(
+        "{prefix}_steps={} (loading, after a capped packing, bonding and 200 release steps)",
+        t.steps
+    );
+    println!(
+        "{prefix}_ns_per_particle_step={:.2}",
+        t.ns_per_particle_step
+    );
+    println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
+    println!("{prefix}_checksum={:016x}", t.checksum);
 }

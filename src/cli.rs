@@ -343,16 +343,7 @@ fn bench_paper(root: &std::path::Path, threads: &[usize], steps: u64) -> ExitCod
         match crate::bench::paper_timings(root, scale, 3000, steps, threads) {
             Ok(ts) => {
                 for t in ts {
-                    let p = format!("csbdem_paper_{label}_t{}", t.threads);
-                    println!("{p}_balls={}", t.balls);
-                    println!("{p}_contacts={}", t.contacts);
-                    println!(
-                        "{p}_steps={} (loading, after a 3000-step capped packing, bonding and 200 release steps)",
-                        t.steps
-                    );
-                    println!("{p}_ns_per_particle_step={:.2}", t.ns_per_particle_step);
-                    println!("{p}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
-                    println!("{p}_checksum={:016x}", t.checksum);
+                    crate::bench::print_paper(&format!("csbdem_paper_{label}_t{}", t.threads), &t);
                 }
             }
             Err(e) => {

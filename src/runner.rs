@@ -364,7 +364,7 @@ fn execute(
             .as_ref()
             .is_some_and(|u| u.strain.is_some())
         {
-            build::analyse_uniaxial(sim, s, Some(&opts.out_dir));
+            build::render_uniaxial_chart(sim, &opts.out_dir);
         }
         if s.stages[index]
             .until

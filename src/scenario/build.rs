@@ -362,7 +362,7 @@ fn no_wall(sim: &mut Simulation, name: &str) -> String {
 pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
     let st = &s.stages[index];
     if st.until.as_ref().is_some_and(|u| u.strain.is_some()) {
-        analyse_uniaxial(sim, s, None);
+        analyse_uniaxial(sim, s);
     }
     if st.until.as_ref().is_some_and(|u| u.cycles.is_some()) {
         crate::systems::output::cycles::analyse_cycles(&mut sim.world);
@@ -386,7 +386,7 @@ pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
 
 /// After a strain-controlled stage that recorded the stress-strain curve: E, yield strength
 /// and the rest of the uniaxial figures into the report, and the Fig. 16 chart.
-pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario, out_dir: Option<&std::path::Path>) {
+pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
     use crate::analysis::curve::CurvePoint;
     let Some(table) = sim
         .world
@@ -462,18 +462,43 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario, out_dir: Option<&std
             "not measurable: the curve has no linear stage and plateau to fit".into(),
         );
     }
-    if let Some(dir) = out_dir {
-        let yielded = table.column("yielded_contacts").unwrap_or_default();
-        let reference = crate::analysis::uniaxial::paper_reference();
-        if let Err(e) = crate::systems::output::figures::uniaxial_chart(
-            &strain,
-            &stress,
-            &yielded,
-            result.as_ref(),
-            &reference.uniaxial,
-            &dir.join("stress_strain.png"),
-        ) {
-            report.set_value("chart_error", e.to_string().into());
-        }
+    sim.world.insert_resource(UniaxialAnalysis(result));
+}
+
+/// The last uniaxial measurement, kept so the chart shows what the summary reports.
+#[derive(bevy_ecs::prelude::Resource, Clone, Debug, PartialEq)]
+pub struct UniaxialAnalysis(pub Option<crate::analysis::uniaxial::UniaxialResult>);
+
+/// Renders the paper's Fig. 16 from the recorded curve and the last [`UniaxialAnalysis`].
+pub fn render_uniaxial_chart(sim: &mut Simulation, dir: &std::path::Path) {
+    let Some(table) = sim
+        .world
+        .resource::<Recorders>()
+        .tables
+        .get(&TableKind::StressStrain)
+        .cloned()
+    else {
+        return;
+    };
+    let (Some(strain), Some(stress)) = (table.column("strain"), table.column("stress_pa")) else {
+        return;
+    };
+    let yielded = table.column("yielded_contacts").unwrap_or_default();
+    let result = sim
+        .world
+        .get_resource::<UniaxialAnalysis>()
+        .and_then(|a| a.0.clone());
+    let reference = crate::analysis::uniaxial::paper_reference();
+    if let Err(e) = crate::systems::output::figures::uniaxial_chart(
+        &strain,
+        &stress,
+        &yielded,
+        result.as_ref(),
+        &reference.uniaxial,
+        &dir.join("stress_strain.png"),
+    ) {
+        sim.world
+            .resource_mut::<Report>()
+            .set_value("chart_error", e.to_string().into());
     }
 }

@@ -110,13 +110,7 @@ mod tests {
 
     /// The benchmark's parameters (`lammps/in.bench`).
     fn bench() -> HookeHistoryParams {
-        HookeHistoryParams {
-            kn: 3.0e4,
-            kt: 1.5e4,
-            gamma_n: 5.0e5,
-            gamma_t: 2.5e5,
-            friction: 0.5,
-        }
+        crate::bench::peer_params()
     }
 
     #[test]
