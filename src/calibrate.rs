@@ -30,18 +30,14 @@
 //! scale follows unless switched off.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use crate::analysis::curve::{self, CurvePoint};
 use crate::analysis::uniaxial;
-use crate::runner::run_protocol;
 use crate::sample::SampleState;
-use crate::scenario::{self, LoadedScenario, ModelKind, Scenario, TableKind, build};
-use crate::systems::contact::model::ContactModels;
+use crate::scenario::{self, LoadedScenario, ModelKind, Scenario};
+use crate::split_run;
 use crate::systems::output::atomic;
-use crate::systems::output::recorders::Recorders;
 
 /// Why a calibration could not run.
 #[derive(Clone, Debug, PartialEq)]
@@ -464,71 +460,20 @@ impl Problem {
     /// called inside a rayon pool) and returns the packed, bonded sample.
     pub fn pack(&self) -> Result<SampleState, CalibrateError> {
         let loaded = self.scenario(&self.start)?;
-        let mut s = loaded.scenario.clone();
-        s.stages.truncate(self.bond_stage + 1);
-        for st in &mut s.stages {
-            st.snapshots = None;
-        }
-        let mut sim = build::simulation_for(&loaded).map_err(|e| err(e.to_string()))?;
-        let file = self.path.display().to_string();
-        let (_, failure) = run_protocol(&mut sim, &s, &file, true, |_, _| Ok(()));
-        if let Some(f) = failure {
-            return Err(err(format!("packing the calibration sample: {f}")));
-        }
-        Ok(SampleState::from_simulation(&mut sim))
+        split_run::run_head(&loaded, self.bond_stage)
+            .map_err(|f| err(format!("packing the calibration sample: {f}")))
     }
 
     /// One evaluation: restores `sample`, applies `p` to the bond stage's models, runs the
     /// remaining stages and measures the curve.
     pub fn evaluate(&self, sample: &SampleState, p: &Params) -> Result<Measured, String> {
         let loaded = self.scenario(p).map_err(|e| e.0)?;
-        let full = &loaded.scenario;
-        let mut shell = full.clone();
-        shell.bodies.balls.clear();
-        shell.bodies.walls.clear();
-        shell.bodies.sample = None;
-        shell.bodies.xyzr = None;
-        // the plugins of the whole protocol (e.g. rotation, which the bond stage's friction
-        // switches on), and the state of the bonded sample
-        let mut sim = build::simulation(&shell);
-        crate::sample::restore(&mut sim, sample);
-        if let Some(c) = &full.stages[self.bond_stage].contact {
-            let mut models = *sim.world.resource::<ContactModels>();
-            build::apply_contact_section(c, &mut models);
-            sim.world.insert_resource(models);
-            sim.world
-                .insert_resource(build::features(&models, full.motion.rotation));
-            crate::systems::contact::refresh_stiffness(&mut sim.world);
+        let density = loaded.scenario.motion.density_scaling;
+        let run = split_run::run_tail(&loaded, self.bond_stage, sample, density)?;
+        if run.curve.is_empty() {
+            return Err("no stress_strain table was recorded after the bond stage".into());
         }
-        let mut tail = full.clone();
-        tail.stages.drain(..=self.bond_stage);
-        for st in &mut tail.stages {
-            st.snapshots = None;
-            st.save_sample = None;
-        }
-        let file = self.path.display().to_string();
-        let (_, failure) = run_protocol(&mut sim, &tail, &file, true, |_, _| Ok(()));
-        if let Some(f) = failure {
-            return Err(f.to_string());
-        }
-        let table = sim
-            .world
-            .resource::<Recorders>()
-            .tables
-            .get(&TableKind::StressStrain)
-            .cloned()
-            .ok_or_else(|| {
-                "no stress_strain table was recorded after the bond stage".to_string()
-            })?;
-        let (Some(e), Some(s)) = (table.column("strain"), table.column("stress_pa")) else {
-            return Err("the stress_strain table lacks strain or stress_pa".into());
-        };
-        let c: Vec<CurvePoint> = e
-            .into_iter()
-            .zip(s)
-            .map(|(strain, stress)| CurvePoint { strain, stress })
-            .collect();
-        measure_curve(&c).ok_or_else(|| {
+        measure_curve(&run.curve).ok_or_else(|| {
             "the curve has no linear stage and plateau to measure (load further?)".to_string()
         })
     }
@@ -536,41 +481,14 @@ impl Problem {
     /// Evaluates the points `jobs` at a time (each on `cores / jobs` threads; results do
     /// not depend on it), in input order.
     pub fn evaluate_all(&self, sample: &SampleState, points: &[Params], jobs: usize) -> Vec<Timed> {
-        let jobs = jobs.max(1).min(points.len().max(1));
-        let threads = (std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-            / jobs)
-            .max(1);
-        let next = AtomicUsize::new(0);
-        let out: Mutex<Vec<Option<Timed>>> = Mutex::new(vec![None; points.len()]);
-        std::thread::scope(|scope| {
-            for _ in 0..jobs {
-                scope.spawn(|| {
-                    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::SeqCst);
-                        if i >= points.len() {
-                            break;
-                        }
-                        let t0 = Instant::now();
-                        let r = match &pool {
-                            Ok(pool) => pool.install(|| self.evaluate(sample, &points[i])),
-                            Err(e) => Err(format!("cannot start worker threads: {e}")),
-                        };
-                        let dt = t0.elapsed().as_secs_f64();
-                        if let Ok(mut o) = out.lock() {
-                            o[i] = Some((r, dt));
-                        }
-                    }
-                });
-            }
-        });
-        out.into_inner()
-            .unwrap_or_default()
-            .into_iter()
-            .map(|r| r.unwrap_or_else(|| (Err("not evaluated".into()), 0.0)))
-            .collect()
+        crate::parallel::run_jobs(points.len(), jobs, &[], |i| {
+            let t0 = Instant::now();
+            let r = self.evaluate(sample, &points[i]);
+            (r, t0.elapsed().as_secs_f64())
+        })
+        .into_iter()
+        .map(|r| r.unwrap_or_else(|| (Err("not evaluated".into()), 0.0)))
+        .collect()
     }
 
     /// The scenario file text with the user's overrides and `p` set, as TOML (comments of
@@ -975,7 +893,10 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
         let (errors, rms_pa) = match &outcome {
             Ok(m) => (
                 relative_errors(m, &kinds, &targets, slope_scale),
-                targets.curve.as_ref().and_then(|c| curve_rms(&m.curve, c)),
+                targets
+                    .curve
+                    .as_ref()
+                    .and_then(|c| curve::rms_over_common_range(&m.curve, c, 200)),
             ),
             Err(_) => (Vec::new(), None),
         };
@@ -1153,20 +1074,6 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
         scenario_scale,
         wall_seconds: started.elapsed().as_secs_f64(),
     })
-}
-
-/// RMS stress distance of a run's curve to the target curve over their common strain range
-/// (200 samples), Pa.
-pub fn curve_rms(run: &[CurvePoint], target: &[CurvePoint]) -> Option<f64> {
-    let range = |c: &[CurvePoint]| {
-        c.iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-                (a.min(p.strain), b.max(p.strain))
-            })
-    };
-    let (a0, a1) = range(run);
-    let (b0, b1) = range(target);
-    curve::rms_difference(run, target, a0.max(b0), a1.min(b1), 200)
 }
 
 fn describe(i: usize, e: &Evaluation, eps_key: &str) -> String {

@@ -1,6 +1,6 @@
 //! The command line: `csbdem run SCENARIO.toml [--out DIR] [--set key=value]... [--threads N]
 //! [--force] [--quiet]`, `csbdem run --resume DIR`, `csbdem sweep`, `csbdem calibrate`,
-//! `csbdem bench`.
+//! `csbdem study speed-error`, `csbdem bench`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -110,11 +110,17 @@ pub enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Studies that run a scenario many times and report on the set.
+    Study {
+        /// Which study.
+        #[command(subcommand)]
+        study: StudyCommand,
+    },
     /// Time fixed scenes and print `key=value` figures.
     Bench {
         /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction),
         /// `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history) or
-        /// `paper` (the CSB uniaxial loading at ball scales 1.5 and 1.0).
+        /// `paper` (the CSB uniaxial loading at ball scales 3.0, 1.5 and 1.0).
         #[arg(long, default_value = "core")]
         scene: String,
         /// Thread counts to time (default: 1 and 2).
@@ -132,6 +138,48 @@ pub enum Command {
     },
 }
 
+/// The studies of `csbdem study`.
+#[derive(Subcommand, Debug)]
+pub enum StudyCommand {
+    /// Wall time against error of the numerical knobs of a uniaxial scenario (platen speed,
+    /// time-step safety, local damping, density scaling, ball scale) against a slow, small-
+    /// step reference on the same sample; writes speed_error.csv and a Pareto chart.
+    SpeedError {
+        /// The uniaxial scenario (TOML): a pack stage, a CSB bond stage, a loading stage.
+        scenario: PathBuf,
+        /// Ball scale of the speed, safety, damping and density runs.
+        #[arg(long, default_value_t = 3.0)]
+        scale: f64,
+        /// Platen speeds, m/s (the slowest is the reference's).
+        #[arg(long, value_delimiter = ',', default_values_t = [0.125, 0.25, 0.5, 1.0, 2.0, 4.0])]
+        platen_speeds: Vec<f64>,
+        /// Time-step safety factors (the smallest is the reference's).
+        #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.65, 0.8, 0.95])]
+        safeties: Vec<f64>,
+        /// Local damping coefficients.
+        #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.7, 0.9])]
+        local_dampings: Vec<f64>,
+        /// Density scaling factors (1 is off).
+        #[arg(long, value_delimiter = ',', default_values_t = [1.0, 4.0, 16.0])]
+        density_scalings: Vec<f64>,
+        /// Ball scales of the resolution runs, each with its own packing (`none`: skip).
+        #[arg(long, default_value = "3.0,2.0,1.5")]
+        scales: String,
+        /// Fixed overrides applied to every run.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Output folder (default: out/<scenario name>_speed_error).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at once (default: the number of cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// No progress lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
 /// Parses the arguments and runs; errors go to stderr with a non-zero exit.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -144,6 +192,7 @@ pub fn main() -> ExitCode {
             jobs,
             quiet,
         } => sweep(&scenario, &params, &set, out, jobs, quiet),
+        Command::Study { study } => study_command(study),
         Command::Bench {
             scene,
             threads,
@@ -337,19 +386,31 @@ fn bench(
 }
 
 /// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
-/// 1.5 and 1.0, at each thread count.
+/// 3.0, 1.5 and 1.0, at each thread count; then how the time per ball-step changes from
+/// scale 3.0 to 1.0 (the issue asks for linear in N: within 20%).
 fn bench_paper(root: &std::path::Path, threads: &[usize], steps: u64) -> ExitCode {
-    for (scale, label) in [(1.5, "s15"), (1.0, "s10")] {
+    let mut per_scale: Vec<(&str, Vec<crate::bench::PaperTiming>)> = Vec::new();
+    for (scale, label) in [(3.0, "s30"), (1.5, "s15"), (1.0, "s10")] {
         match crate::bench::paper_timings(root, scale, 3000, steps, threads) {
             Ok(ts) => {
-                for t in ts {
-                    crate::bench::print_paper(&format!("csbdem_paper_{label}_t{}", t.threads), &t);
+                for t in &ts {
+                    crate::bench::print_paper(&format!("csbdem_paper_{label}_t{}", t.threads), t);
                 }
+                per_scale.push((label, ts));
             }
             Err(e) => {
                 eprintln!("error: {e}");
                 return ExitCode::FAILURE;
             }
+        }
+    }
+    if let (Some((_, coarse)), Some((_, fine))) = (per_scale.first(), per_scale.last()) {
+        for (c, f) in coarse.iter().zip(fine) {
+            println!(
+                "csbdem_paper_t{}_ns_per_particle_step_ratio_s10_over_s30={:.3}",
+                c.threads,
+                f.ns_per_particle_step / c.ns_per_particle_step
+            );
         }
     }
     ExitCode::SUCCESS
@@ -487,6 +548,92 @@ fn sweep(
         );
     }
     if failed > 0 {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+fn study_command(study: StudyCommand) -> ExitCode {
+    use crate::speed_error as se;
+    let StudyCommand::SpeedError {
+        scenario: scenario_path,
+        scale,
+        platen_speeds,
+        safeties,
+        local_dampings,
+        density_scalings,
+        scales,
+        set,
+        out,
+        jobs,
+        quiet,
+    } = study;
+    let usage = |e: String| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    };
+    let scales: Vec<f64> = if scales.trim() == "none" {
+        Vec::new()
+    } else {
+        let parsed: Result<Vec<f64>, _> = scales.split(',').map(|v| v.trim().parse()).collect();
+        match parsed {
+            Ok(v) => v,
+            Err(_) => {
+                return usage(format!(
+                    "--scales `{scales}`: expected numbers like 3.0,2.0,1.5 or `none`"
+                ));
+            }
+        }
+    };
+    // the other values become scenario keys and are checked (key and range named) with
+    // every run's scenario before anything runs
+    if let Some(v) = platen_speeds.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+        return usage(format!(
+            "--platen-speeds: {v} is outside the allowed range (0, inf) m/s"
+        ));
+    }
+    let name = match scenario::load(&scenario_path, &set) {
+        Ok(l) => l.name(),
+        Err(e) => return usage(e.to_string()),
+    };
+    let out = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_speed_error")));
+    let settings = se::StudySettings {
+        study_scale: scale,
+        platen_speeds,
+        safeties,
+        local_dampings,
+        density_scalings,
+        scales,
+        jobs: jobs.unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        }),
+        overrides: set,
+        quiet,
+    };
+    let study = match se::run(&scenario_path, &settings) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    if let Err(e) = se::write_outputs(&study, &out) {
+        eprintln!(
+            "error: cannot write the study outputs in {}: {e}",
+            out.display()
+        );
+        return ExitCode::FAILURE;
+    }
+    print!("{}", se::report(&study));
+    println!(
+        "outputs: {}, {}",
+        out.join("speed_error.csv").display(),
+        out.join("speed_error.png").display()
+    );
+    if study.runs.iter().any(|r| r.failure.is_some()) {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS

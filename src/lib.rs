@@ -24,4 +24,6 @@ pub mod checkpoint;
 pub mod cli;
 pub mod runner;
 pub mod scenario;
+pub mod speed_error;
+pub mod split_run;
 pub mod sweep;

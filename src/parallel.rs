@@ -34,6 +34,52 @@ pub fn max_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
         .reduce(|| 0.0, f64::max)
 }
 
+/// Runs `f(0..n)` as `jobs` independent jobs at a time (studies and calibrations run
+/// whole simulations side by side), each inside its own rayon pool of `cores / jobs`
+/// threads; results come back in index order. Every simulation is deterministic whatever
+/// its thread count, so the schedule does not change the results, only the wall time.
+pub fn run_jobs<R: Send>(
+    n: usize,
+    jobs: usize,
+    order: &[usize],
+    f: impl Fn(usize) -> R + Sync,
+) -> Vec<Option<R>> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let jobs = jobs.max(1).min(n.max(1));
+    let threads = (std::thread::available_parallelism()
+        .map(|c| c.get())
+        .unwrap_or(1)
+        / jobs)
+        .max(1);
+    let queue: Vec<usize> = if order.is_empty() {
+        (0..n).collect()
+    } else {
+        order.to_vec()
+    };
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<R>>> = Mutex::new((0..n).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build();
+                loop {
+                    let k = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&i) = queue.get(k) else { break };
+                    let r = match &pool {
+                        Ok(pool) => pool.install(|| f(i)),
+                        Err(_) => f(i),
+                    };
+                    if let Ok(mut o) = out.lock() {
+                        o[i] = Some(r);
+                    }
+                }
+            });
+        }
+    });
+    out.into_inner().unwrap_or_default()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -55,5 +101,12 @@ mod tests {
         assert_eq!(a.to_bits(), b.to_bits());
         assert_eq!(max_by_index(3, |i| i as f64), 2.0);
         assert_eq!(max_by_index(0, |i| i as f64), 0.0);
+    }
+
+    #[test]
+    fn jobs_come_back_in_index_order_whatever_the_schedule() {
+        let r = run_jobs(5, 2, &[4, 2, 0, 1, 3], |i| i * 10);
+        assert_eq!(r, vec![Some(0), Some(10), Some(20), Some(30), Some(40)]);
+        assert_eq!(run_jobs(0, 3, &[], |i| i), Vec::<Option<usize>>::new());
     }
 }

@@ -335,6 +335,20 @@ pub fn interpolate(curve: &[CurvePoint], strain: f64) -> Option<f64> {
     })
 }
 
+/// [`rms_difference`] over the strain range both curves cover, Pa (how far a run is from a
+/// target or reference curve).
+pub fn rms_over_common_range(a: &[CurvePoint], b: &[CurvePoint], samples: usize) -> Option<f64> {
+    let range = |c: &[CurvePoint]| {
+        c.iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.strain), hi.max(p.strain))
+            })
+    };
+    let (a0, a1) = range(a);
+    let (b0, b1) = range(b);
+    rms_difference(a, b, a0.max(b0), a1.min(b1), samples)
+}
+
 /// RMS stress difference between two curves, both interpolated (see [`interpolate`])
 /// onto `samples` evenly spaced strains from `strain_lo` to `strain_hi` inclusive (one
 /// sample: the midpoint); used to state how close two runs are. `None` if either curve
@@ -354,7 +368,8 @@ pub fn rms_difference(
         let strain = if samples == 1 {
             0.5 * (strain_lo + strain_hi)
         } else {
-            strain_lo + (strain_hi - strain_lo) * k as f64 / (samples - 1) as f64
+            // clamped: lo + (hi - lo) can round past hi, outside a curve that ends at hi
+            (strain_lo + (strain_hi - strain_lo) * k as f64 / (samples - 1) as f64).min(strain_hi)
         };
         let d = interpolate(a, strain)? - interpolate(b, strain)?;
         sum += d * d;
@@ -559,6 +574,20 @@ mod tests {
         assert!(rms_difference(&a, &b, 0.0, 0.1, 0).is_none());
         assert!(rms_difference(&a, &[], 0.0, 0.1, 10).is_none());
         assert_eq!(rms_difference(&a, &b, 0.05, 0.05, 1), Some(1.0e6));
+        // lo + (hi - lo) rounds above hi here; the last sample must still be on the curve
+        let (lo, hi) = (0.7000000000000001, 1.7500000000000002);
+        assert!(lo + (hi - lo) > hi);
+        let c = [
+            CurvePoint {
+                strain: lo,
+                stress: 1.0,
+            },
+            CurvePoint {
+                strain: hi,
+                stress: 2.0,
+            },
+        ];
+        assert_eq!(rms_difference(&c, &c, lo, hi, 3), Some(0.0));
     }
 
     #[test]

@@ -216,6 +216,11 @@ pub struct LineChart {
     pub guides: Vec<Guide>,
     /// Optional right-hand axis with its own series.
     pub secondary: Option<SecondaryAxis>,
+    /// Logarithmic x axis (for quantities spanning decades, such as wall time); values
+    /// at or below zero are not drawn.
+    pub log_x: bool,
+    /// Logarithmic primary y axis.
+    pub log_y: bool,
     /// Image width in pixels.
     pub width: u32,
     /// Image height in pixels.
@@ -237,6 +242,8 @@ impl LineChart {
             markers: Vec::new(),
             guides: Vec::new(),
             secondary: None,
+            log_x: false,
+            log_y: false,
             width: 1000,
             height: 700,
         }
@@ -245,9 +252,48 @@ impl LineChart {
     /// Renders the chart to a PNG at `path` (atomically replaced).
     pub fn render_png(&self, path: &Path) -> Result<(), PlotError> {
         check_size(path, self.width, self.height)?;
+        let logged = self.in_log_units();
         render_atomically(path, (self.width, self.height), |root| {
-            self.draw(root).map_err(|e| PlotError::new(path, e))
+            logged.draw(root).map_err(|e| PlotError::new(path, e))
         })
+    }
+
+    /// The chart with the log axes' data replaced by its base-10 logarithm (the tick
+    /// labels turn it back), so one linear drawing routine serves both.
+    fn in_log_units(&self) -> LineChart {
+        let mut c = self.clone();
+        let lg = |v: f64| if v > 0.0 { v.log10() } else { f64::NAN };
+        let (lx, ly) = (self.log_x, self.log_y);
+        let tx = move |v: f64| if lx { lg(v) } else { v };
+        let ty = move |v: f64| if ly { lg(v) } else { v };
+        for s in &mut c.series {
+            for p in &mut s.points {
+                *p = (tx(p.0), ty(p.1));
+            }
+        }
+        if let Some(sec) = &mut c.secondary {
+            for s in &mut sec.series {
+                for p in &mut s.points {
+                    p.0 = tx(p.0);
+                }
+            }
+        }
+        for m in &mut c.markers {
+            (m.x, m.y) = (tx(m.x), ty(m.y));
+        }
+        c.guides.retain_mut(|g| match &mut g.kind {
+            GuideKind::Horizontal(y) => {
+                *y = ty(*y);
+                true
+            }
+            GuideKind::Vertical(x) => {
+                *x = tx(*x);
+                true
+            }
+            // a straight line is not straight on log axes
+            GuideKind::Line { .. } => !(lx || ly),
+        });
+        c
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
@@ -329,8 +375,8 @@ impl LineChart {
             .y_desc(&self.y_label)
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 19))
-            .x_label_formatter(&|v| tick_label(*v))
-            .y_label_formatter(&|v| tick_label(*v))
+            .x_label_formatter(&|v| axis_tick(*v, self.log_x))
+            .y_label_formatter(&|v| axis_tick(*v, self.log_y))
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(200, 200, 200))
             .draw()
@@ -1205,6 +1251,17 @@ fn tick_label(v: f64) -> String {
         let s = s.trim_end_matches('0').trim_end_matches('.');
         s.to_string()
     }
+}
+
+/// Tick text of an axis that may hold base-10 logarithms (then the value is shown, to
+/// three significant digits).
+fn axis_tick(v: f64, log: bool) -> String {
+    if !log {
+        return tick_label(v);
+    }
+    let x = 10f64.powf(v);
+    let decimals = (2 - x.log10().floor() as i32).max(0) as usize;
+    tick_label(format!("{x:.decimals$}").parse().unwrap_or(x))
 }
 
 /// Bar value text: integers as integers (counts), others to 3 significant

@@ -1,0 +1,157 @@
+//! A scenario split at a stage: the stages up to the split run once into a sample, the
+//! rest run from that sample as often as needed. Calibration and the speed-error study
+//! both compare loading runs on one packed, bonded sample, so the comparison is not
+//! blurred by packing noise and the packing is paid once.
+//!
+//! A tail run behaves like a run of the whole scenario with the tail's settings: the split
+//! stage's contact models are applied again (they may be the quantity under study), and the
+//! tail scenario's motion settings (time-step safety, local damping, density scaling) replace
+//! those the sample was packed with.
+
+use std::time::Instant;
+
+use bevy_ecs::prelude::With;
+
+use crate::analysis::curve::CurvePoint;
+use crate::components::{Ball, Mass, MomentOfInertia};
+use crate::resources::{LocalDamping, SimClock, TimeStep, TimeStepRule};
+use crate::runner::run_protocol;
+use crate::sample::SampleState;
+use crate::scenario::{LoadedScenario, Motion, TableKind, TimeStepEntry, build};
+use crate::systems::contact::model::ContactModels;
+use crate::systems::output::recorders::Recorders;
+use crate::{Simulation, sample};
+
+/// Runs the stages `0..=split` of `loaded` (no snapshots, no sample files) and returns the
+/// sample as that last stage leaves it.
+pub fn run_head(loaded: &LoadedScenario, split: usize) -> Result<SampleState, String> {
+    let mut s = loaded.scenario.clone();
+    s.stages.truncate(split + 1);
+    for st in &mut s.stages {
+        st.snapshots = None;
+        st.save_sample = None;
+    }
+    let mut sim = build::simulation_for(loaded).map_err(|e| e.to_string())?;
+    let file = loaded.path.display().to_string();
+    let (_, failure) = run_protocol(&mut sim, &s, &file, true, |_, _| Ok(()));
+    if let Some(f) = failure {
+        return Err(f.to_string());
+    }
+    Ok(SampleState::from_simulation(&mut sim))
+}
+
+/// What a tail run gave.
+#[derive(Clone, Debug)]
+pub struct TailRun {
+    /// The `stress_strain` table's `(strain, stress)` rows (empty if the tail records none).
+    pub curve: Vec<CurvePoint>,
+    /// Steps taken by the tail.
+    pub steps: u64,
+    /// Wall-clock seconds of the tail.
+    pub wall_seconds: f64,
+    /// Balls in the sample.
+    pub balls: usize,
+}
+
+/// Restores `sample` (packed with density scaling `sample_density_scaling`), applies the
+/// split stage's contact models and `loaded`'s motion settings, runs the stages after
+/// `split` (no snapshots, no sample files) and returns the recorded curve.
+pub fn run_tail(
+    loaded: &LoadedScenario,
+    split: usize,
+    sample: &SampleState,
+    sample_density_scaling: f64,
+) -> Result<TailRun, String> {
+    let t0 = Instant::now();
+    let full = &loaded.scenario;
+    let mut shell = full.clone();
+    shell.bodies.balls.clear();
+    shell.bodies.walls.clear();
+    shell.bodies.sample = None;
+    shell.bodies.xyzr = None;
+    // the plugins of the whole protocol (e.g. rotation, which the bond stage's friction
+    // switches on), and the state of the bonded sample
+    let mut sim = build::simulation(&shell);
+    sample::restore(&mut sim, sample);
+    if let Some(c) = full.stages.get(split).and_then(|st| st.contact.as_ref()) {
+        let mut models = *sim.world.resource::<ContactModels>();
+        build::apply_contact_section(c, &mut models);
+        sim.world.insert_resource(models);
+        sim.world
+            .insert_resource(build::features(&models, full.motion.rotation));
+        crate::systems::contact::refresh_stiffness(&mut sim.world);
+    }
+    apply_motion(&mut sim, &full.motion, sample_density_scaling);
+    let start_step = sim.world.resource::<SimClock>().step;
+    let mut tail = full.clone();
+    tail.stages
+        .drain(..=split.min(tail.stages.len().saturating_sub(1)));
+    for st in &mut tail.stages {
+        st.snapshots = None;
+        st.save_sample = None;
+    }
+    let file = loaded.path.display().to_string();
+    let (_, failure) = run_protocol(&mut sim, &tail, &file, true, |_, _| Ok(()));
+    if let Some(f) = failure {
+        return Err(f.to_string());
+    }
+    let steps = sim.world.resource::<SimClock>().step - start_step;
+    let curve = stress_strain_curve(&sim).unwrap_or_default();
+    Ok(TailRun {
+        curve,
+        steps,
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        balls: sim.ball_count(),
+    })
+}
+
+/// Puts `motion`'s time-step rule, local damping and density scaling on a restored
+/// sample whose masses carry `sample_density_scaling`. The step is re-derived from the
+/// critical step at once, so the first tail step already uses the new rule.
+pub fn apply_motion(sim: &mut Simulation, motion: &Motion, sample_density_scaling: f64) {
+    let ratio = motion.density_scaling / sample_density_scaling;
+    if ratio != 1.0 {
+        let mut q = sim
+            .world
+            .query_filtered::<(&mut Mass, &mut MomentOfInertia), With<Ball>>();
+        for (mut m, mut i) in q.iter_mut(&mut sim.world) {
+            m.0 *= ratio;
+            i.0 *= ratio;
+        }
+    }
+    sim.world
+        .insert_resource(LocalDamping(motion.local_damping));
+    let mut ts = sim.world.resource_mut::<TimeStep>();
+    ts.critical *= ratio.sqrt();
+    match motion.time_step {
+        TimeStepEntry::Fixed(dt) => {
+            ts.rule = TimeStepRule::Fixed(dt);
+            ts.dt = dt;
+        }
+        TimeStepEntry::Keyword(_) => {
+            ts.rule = TimeStepRule::Auto {
+                safety: motion.safety,
+            };
+            if ts.critical.is_finite() {
+                ts.dt = motion.safety * ts.critical;
+            }
+        }
+    }
+}
+
+/// The `(strain, stress)` rows of the simulation's `stress_strain` table.
+pub fn stress_strain_curve(sim: &Simulation) -> Result<Vec<CurvePoint>, String> {
+    let table = sim
+        .world
+        .resource::<Recorders>()
+        .tables
+        .get(&TableKind::StressStrain)
+        .ok_or_else(|| "no stress_strain table was recorded".to_string())?;
+    let (Some(e), Some(s)) = (table.column("strain"), table.column("stress_pa")) else {
+        return Err("the stress_strain table lacks strain or stress_pa".into());
+    };
+    Ok(e.into_iter()
+        .zip(s)
+        .map(|(strain, stress)| CurvePoint { strain, stress })
+        .collect())
+}
