@@ -10,14 +10,11 @@
 
 use std::time::Instant;
 
-use bevy_ecs::prelude::With;
-
 use crate::analysis::curve::CurvePoint;
-use crate::components::{Ball, Mass, MomentOfInertia};
-use crate::resources::{LocalDamping, SimClock, TimeStep, TimeStepRule};
+use crate::resources::SimClock;
 use crate::runner::run_protocol;
 use crate::sample::SampleState;
-use crate::scenario::{LoadedScenario, Motion, TableKind, TimeStepEntry, build};
+use crate::scenario::{LoadedScenario, TableKind, build};
 use crate::systems::contact::model::ContactModels;
 use crate::systems::output::recorders::Recorders;
 use crate::{Simulation, sample};
@@ -81,7 +78,7 @@ pub fn run_tail(
             .insert_resource(build::features(&models, full.motion.rotation));
         crate::systems::contact::refresh_stiffness(&mut sim.world);
     }
-    apply_motion(&mut sim, &full.motion, sample_density_scaling);
+    build::apply_motion(&mut sim, &full.motion, sample_density_scaling);
     let start_step = sim.world.resource::<SimClock>().step;
     let mut tail = full.clone();
     tail.stages
@@ -103,40 +100,6 @@ pub fn run_tail(
         wall_seconds: t0.elapsed().as_secs_f64(),
         balls: sim.ball_count(),
     })
-}
-
-/// Puts `motion`'s time-step rule, local damping and density scaling on a restored
-/// sample whose masses carry `sample_density_scaling`. The step is re-derived from the
-/// critical step at once, so the first tail step already uses the new rule.
-pub fn apply_motion(sim: &mut Simulation, motion: &Motion, sample_density_scaling: f64) {
-    let ratio = motion.density_scaling / sample_density_scaling;
-    if ratio != 1.0 {
-        let mut q = sim
-            .world
-            .query_filtered::<(&mut Mass, &mut MomentOfInertia), With<Ball>>();
-        for (mut m, mut i) in q.iter_mut(&mut sim.world) {
-            m.0 *= ratio;
-            i.0 *= ratio;
-        }
-    }
-    sim.world
-        .insert_resource(LocalDamping(motion.local_damping));
-    let mut ts = sim.world.resource_mut::<TimeStep>();
-    ts.critical *= ratio.sqrt();
-    match motion.time_step {
-        TimeStepEntry::Fixed(dt) => {
-            ts.rule = TimeStepRule::Fixed(dt);
-            ts.dt = dt;
-        }
-        TimeStepEntry::Keyword(_) => {
-            ts.rule = TimeStepRule::Auto {
-                safety: motion.safety,
-            };
-            if ts.critical.is_finite() {
-                ts.dt = motion.safety * ts.critical;
-            }
-        }
-    }
 }
 
 /// The `(strain, stress)` rows of the simulation's `stress_strain` table.

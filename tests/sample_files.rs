@@ -455,3 +455,39 @@ fn the_33k_packing_saves_loads_and_restores() {
     resumed.step_n(3).unwrap();
     assert_eq!(fingerprint(&mut resumed), fingerprint(&mut sim));
 }
+
+#[test]
+fn a_scenario_started_from_a_sample_keeps_its_own_step_rule_and_damping() {
+    let dir = scratch("scenario_motion");
+    let mut original = settling_box();
+    original.step_n(50).unwrap();
+    sample::save(&mut original, &dir.join("settling.csbs")).unwrap();
+    let saved = *original.world.resource::<TimeStep>();
+    let saved_damping = original.world.resource::<LocalDamping>().0;
+    std::fs::write(
+        dir.join("from_sample.toml"),
+        r#"version = 1
+[bodies]
+sample = "settling.csbs"
+[contact.ball_ball]
+model = "linear"
+kn = 1.0e4
+[motion]
+local_damping = 0.45
+safety = 0.5
+[[stage]]
+name = "go"
+until = { steps = 10 }
+"#,
+    )
+    .unwrap();
+    let loaded = csbdem::scenario::load(&dir.join("from_sample.toml"), &[]).unwrap();
+    let sim = csbdem::scenario::build::simulation_for(&loaded).unwrap();
+    assert_ne!(saved_damping, 0.45);
+    assert_eq!(sim.world.resource::<LocalDamping>().0, 0.45);
+    let ts = *sim.world.resource::<TimeStep>();
+    assert_eq!(ts.rule, TimeStepRule::Auto { safety: 0.5 });
+    assert!(saved.critical.is_finite());
+    assert_eq!(ts.critical, saved.critical);
+    assert_eq!(ts.dt, 0.5 * saved.critical);
+}

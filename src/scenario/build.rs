@@ -209,6 +209,9 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         sim.world.insert_resource(models);
         sim.world
             .insert_resource(features(&models, s.motion.rotation));
+        // the scenario's step rule and damping; masses stay the sample's (with the density
+        // scaling it was packed with)
+        apply_motion(&mut sim, &s.motion, s.motion.density_scaling);
         set_skin_from_balls(&mut sim, s.motion.skin);
     } else if let Some(rel) = &s.bodies.xyzr {
         let path = base.join(rel);
@@ -229,6 +232,40 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         set_skin_from_balls(&mut sim, s.motion.skin);
     }
     Ok(sim)
+}
+
+/// Puts `motion`'s time-step rule, local damping and density scaling on a restored
+/// sample whose masses carry `sample_density_scaling`. The step is re-derived from the
+/// critical step at once, so the first tail step already uses the new rule.
+pub fn apply_motion(sim: &mut Simulation, motion: &Motion, sample_density_scaling: f64) {
+    let ratio = motion.density_scaling / sample_density_scaling;
+    if ratio != 1.0 {
+        let mut q = sim
+            .world
+            .query_filtered::<(&mut Mass, &mut MomentOfInertia), With<Ball>>();
+        for (mut m, mut i) in q.iter_mut(&mut sim.world) {
+            m.0 *= ratio;
+            i.0 *= ratio;
+        }
+    }
+    sim.world
+        .insert_resource(LocalDamping(motion.local_damping));
+    let mut ts = sim.world.resource_mut::<TimeStep>();
+    ts.critical *= ratio.sqrt();
+    match motion.time_step {
+        TimeStepEntry::Fixed(dt) => {
+            ts.rule = TimeStepRule::Fixed(dt);
+            ts.dt = dt;
+        }
+        TimeStepEntry::Keyword(_) => {
+            ts.rule = TimeStepRule::Auto {
+                safety: motion.safety,
+            };
+            if ts.critical.is_finite() {
+                ts.dt = motion.safety * ts.critical;
+            }
+        }
+    }
 }
 
 /// Sets the neighbour skin from the balls present (skin factor x mean radius).
