@@ -296,15 +296,6 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
         } else {
             let b = ends.b as usize;
             let rb = balls.radius[b].0;
-            let xb = balls.position[b].0;
-            // a listed pair that is apart and holds no bond carries nothing: leave before
-            // loading its velocities (a third of the Verlet list in a dense packing); the
-            // overlap is computed as `ball_ball` computes it, so the readings are the same
-            let overlap = ra + rb - (xb - xa).length();
-            if overlap < 0.0 && !holds_bond(&models.ball_ball, out.state) {
-                out.clear::<SHEAR, ROTATION>(overlap);
-                return;
-            }
             let vb = if SHEAR || VISCOUS {
                 balls.velocity[b].0
             } else {
@@ -316,7 +307,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
                 DVec3::ZERO
             };
             (
-                geometry::ball_ball::<ROTATION>(xa, xb, ra, rb, va, vb, wa, wb),
+                geometry::ball_ball::<ROTATION>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
                 PairSize::balls(ra, rb),
                 if VISCOUS { balls.mass[b].0 } else { 0.0 },
                 &models.ball_ball,
@@ -418,18 +409,6 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
         let t = n.cross(total);
         out.moments.on_a = -kin.arm_a * t;
         out.moments.on_b = -kin.arm_b * t;
-    }
-}
-
-/// Whether the contact is bonded under a law that has bonds (linear and Hooke contacts
-/// never read their state column).
-#[inline(always)]
-fn holds_bond(model: &ContactModel, state: &ContactState) -> bool {
-    match model {
-        ContactModel::LinearContactBond(_) | ContactModel::CompressionSofteningBond(_) => {
-            state.has(flags::BONDED)
-        }
-        ContactModel::Linear(_) | ContactModel::HookeHistory(_) => false,
     }
 }
 
