@@ -165,6 +165,11 @@ pub enum StudyCommand {
         /// Ball scales of the resolution runs, each with its own packing (`none`: skip).
         #[arg(long, default_value = "3.0,2.0,1.5")]
         scales: String,
+        /// Skip the checks of the reference (a repeat with a 2% smaller step, which measures
+        /// the noise of the errors, and a run at half its speed, which shows whether it has
+        /// converged); they cost about three reference runs.
+        #[arg(long)]
+        no_reference_check: bool,
         /// Fixed overrides applied to every run.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
@@ -564,6 +569,7 @@ fn study_command(study: StudyCommand) -> ExitCode {
         local_dampings,
         density_scalings,
         scales,
+        no_reference_check,
         set,
         out,
         jobs,
@@ -605,6 +611,7 @@ fn study_command(study: StudyCommand) -> ExitCode {
         local_dampings,
         density_scalings,
         scales,
+        check_reference: !no_reference_check,
         jobs: jobs.unwrap_or_else(|| {
             std::thread::available_parallelism()
                 .map(|n| n.get())

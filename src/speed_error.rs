@@ -15,8 +15,12 @@
 //!
 //! The error of a run is the largest of its relative errors in E, in yield strength and in
 //! the RMS stress difference over the common strain range (relative to the reference yield
-//! strength). Wall time is the loading part (the stages after bonding); packing is reported
-//! apart.
+//! strength). Cost is counted after bonding (release and loading): wall time, and ball-steps,
+//! which the Pareto front is drawn on because they do not depend on how busy the machine
+//! is; packing is reported apart. Two checks of the reference come with it: a repeat with a
+//! 2% smaller step (its error is the trajectory noise: two equally valid runs differ by that
+//! much, so smaller differences mean nothing) and a run at half the reference's speed
+//! (whether the reference itself has converged).
 
 use std::path::Path;
 use std::time::Instant;
@@ -28,7 +32,7 @@ use crate::sample::SampleState;
 use crate::scenario::{self, LoadedScenario, Scenario};
 use crate::split_run;
 use crate::systems::output::atomic;
-use crate::systems::output::plot::{LineChart, Marker, Series, SeriesStyle};
+use crate::systems::output::plot::{Guide, GuideKind, LineChart, Marker, Series, SeriesStyle};
 
 /// Why a study could not run.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,6 +53,11 @@ pub enum Axis {
     Default,
     /// The reference: slowest platen, smallest safety factor.
     Reference,
+    /// The reference with a 2% smaller step: how far two equally valid runs differ (the
+    /// trajectory noise of the error figures).
+    Repeat,
+    /// The reference at half its platen speed: whether the reference has converged.
+    HalfSpeed,
     /// Top platen speed.
     PlatenSpeed,
     /// Safety factor of the automatic time step.
@@ -67,6 +76,8 @@ impl Axis {
         match self {
             Axis::Default => "default",
             Axis::Reference => "reference",
+            Axis::Repeat => "reference_repeat",
+            Axis::HalfSpeed => "reference_half_speed",
             Axis::PlatenSpeed => "platen_speed",
             Axis::Safety => "safety",
             Axis::LocalDamping => "local_damping",
@@ -106,6 +117,9 @@ pub struct StudySettings {
     pub density_scalings: Vec<f64>,
     /// Ball scales of the resolution axis (empty: no such axis).
     pub scales: Vec<f64>,
+    /// Also run the reference at half its speed and with a 2% smaller step (noise and
+    /// convergence of the reference; about three references' cost).
+    pub check_reference: bool,
     /// Runs at once.
     pub jobs: usize,
     /// Overrides applied to every run.
@@ -123,6 +137,7 @@ impl Default for StudySettings {
             local_dampings: vec![0.3, 0.5, 0.7, 0.9],
             density_scalings: vec![1.0, 4.0, 16.0],
             scales: vec![3.0, 2.0, 1.5],
+            check_reference: true,
             jobs: 2,
             overrides: Vec::new(),
             quiet: false,
@@ -157,11 +172,21 @@ pub struct StudyRun {
     pub reference: usize,
     /// Relative errors: E, yield strength, RMS curve difference / reference yield strength.
     pub errors: Option<[f64; 3]>,
-    /// On the Pareto front of wall time against error among runs with the same reference.
+    /// On the Pareto front of cost (ball-steps) against error among the runs with the same
+    /// reference: no run is at most as costly and at most as wrong, and better in one.
     pub pareto: bool,
+    /// On the front when a run must be better by more than the noise (the repeat run's
+    /// error) to dominate another; the numerical runs only.
+    pub pareto_within_noise: bool,
 }
 
 impl StudyRun {
+    /// The deterministic cost the front is drawn on: balls x steps after bonding (wall time
+    /// follows it on one machine, but two runs of equal cost differ by timing noise).
+    pub fn ball_steps(&self) -> f64 {
+        self.balls as f64 * self.steps as f64
+    }
+
     /// The largest of the three relative errors.
     pub fn error(&self) -> Option<f64> {
         self.errors.map(|e| e[0].max(e[1]).max(e[2]))
@@ -171,7 +196,9 @@ impl StudyRun {
     pub fn label(&self) -> String {
         let k = &self.knobs;
         match self.axis {
-            Axis::Default | Axis::Reference => self.axis.name().to_string(),
+            Axis::Default | Axis::Reference | Axis::Repeat | Axis::HalfSpeed => {
+                self.axis.name().to_string()
+            }
             Axis::PlatenSpeed => format!("platen_speed={}", k.platen_speed),
             Axis::Safety => format!("safety={}", k.safety),
             Axis::LocalDamping => format!("local_damping={}", k.local_damping),
@@ -188,6 +215,8 @@ pub struct Study {
     pub runs: Vec<StudyRun>,
     /// Wall seconds of packing the study-scale sample.
     pub pack_seconds: f64,
+    /// The repeat run's error: below it, errors are trajectory noise (None without it).
+    pub noise: Option<f64>,
     /// Wall seconds of the whole study.
     pub wall_seconds: f64,
 }
@@ -197,8 +226,10 @@ struct Layout {
     pack_stage: usize,
     bond_stage: usize,
     load_stage: usize,
-    /// Index of the moving wall's action in the load stage and its velocity.
-    platen: (usize, [f64; 3]),
+    /// The load stage's wall velocities (all scaled together, so the strain rate scales).
+    walls: Vec<[f64; 3]>,
+    /// The fastest of them, m/s: the platen speed of the study.
+    platen_speed: f64,
 }
 
 fn layout(s: &Scenario, file: &str) -> Result<Layout, StudyError> {
@@ -227,14 +258,13 @@ fn layout(s: &Scenario, file: &str) -> Result<Layout, StudyError> {
         .ok_or_else(|| {
             e("no stage after bonding moves a platen (`wall_velocity`) until a strain (`until.strain`); the study varies that platen's speed".into())
         })?;
-    let (j, v) = s.stages[load_stage]
+    let walls: Vec<[f64; 3]> = s.stages[load_stage]
         .wall_velocity
         .iter()
-        .enumerate()
-        .map(|(j, a)| (j, a.velocity))
-        .max_by(|a, b| norm(a.1).total_cmp(&norm(b.1)))
-        .ok_or_else(|| e("internal: load stage without wall velocity".into()))?;
-    if norm(v) <= 0.0 {
+        .map(|a| a.velocity)
+        .collect();
+    let platen_speed = walls.iter().map(|v| norm(*v)).fold(0.0, f64::max);
+    if platen_speed <= 0.0 {
         return Err(e(format!(
             "stage `{}`: the platen does not move (velocity 0)",
             s.stages[load_stage].name
@@ -244,8 +274,20 @@ fn layout(s: &Scenario, file: &str) -> Result<Layout, StudyError> {
         pack_stage,
         bond_stage,
         load_stage,
-        platen: (j, v),
+        walls,
+        platen_speed,
     })
+}
+
+/// The local damping in force when the stage after `split` starts (stage actions win over the
+/// motion section, the last one before that stage counts).
+pub fn tail_damping(s: &Scenario, split: usize) -> f64 {
+    s.stages
+        .iter()
+        .take(split + 2)
+        .rev()
+        .find_map(|st| st.local_damping)
+        .unwrap_or(s.motion.local_damping)
 }
 
 fn norm(v: [f64; 3]) -> f64 {
@@ -254,24 +296,25 @@ fn norm(v: [f64; 3]) -> f64 {
 
 /// The `--set` assignments that give a run its knobs.
 fn assignments(s: &Scenario, l: &Layout, k: &Knobs) -> Vec<String> {
-    let (j, v) = l.platen;
-    let f = k.platen_speed / norm(v);
-    let mut o = vec![
-        format!("stage.{}.pack.scale={:?}", l.pack_stage, k.scale),
-        format!(
+    let f = k.platen_speed / l.platen_speed;
+    let mut o = vec![format!("stage.{}.pack.scale={:?}", l.pack_stage, k.scale)];
+    for (j, v) in l.walls.iter().enumerate() {
+        o.push(format!(
             "stage.{}.wall_velocity.{j}.velocity=[{:?},{:?},{:?}]",
             l.load_stage,
             v[0] * f,
             v[1] * f,
             v[2] * f
-        ),
+        ));
+    }
+    o.extend([
         format!("motion.safety={:?}", k.safety),
-        format!("motion.local_damping={:?}", k.local_damping),
         format!("motion.density_scaling={:?}", k.density_scaling),
-    ];
-    // a stage's own damping would win over the motion section's
+    ]);
+    // the damping knob acts from the first stage after bonding on (stage actions), so the
+    // packing keeps its own damping; a later stage's own value would win, so it is set too
     for (i, st) in s.stages.iter().enumerate().skip(l.bond_stage + 1) {
-        if st.local_damping.is_some() {
+        if i == l.bond_stage + 1 || st.local_damping.is_some() {
             o.push(format!("stage.{i}.local_damping={:?}", k.local_damping));
         }
     }
@@ -302,26 +345,52 @@ fn plan(base: &Knobs, st: &StudySettings) -> Vec<Plan> {
         scale: st.study_scale,
         ..*base
     };
-    let mut plans = vec![
-        Plan {
-            axis: Axis::Reference,
-            knobs: Knobs {
-                platen_speed: slowest,
-                safety: safest,
-                ..study
-            },
-            own_sample: false,
-            same_as: None,
-            reference: 0,
+    let mut plans = vec![Plan {
+        axis: Axis::Reference,
+        knobs: Knobs {
+            platen_speed: slowest,
+            safety: safest,
+            ..study
         },
-        Plan {
-            axis: Axis::Default,
-            knobs: study,
-            own_sample: false,
-            same_as: None,
-            reference: 0,
-        },
-    ];
+        own_sample: false,
+        same_as: None,
+        reference: 0,
+    }];
+    let same = (plans[0].knobs == study).then_some(0);
+    plans.push(Plan {
+        axis: Axis::Default,
+        knobs: study,
+        own_sample: false,
+        same_as: same,
+        reference: 0,
+    });
+    if st.check_reference {
+        let r = plans[0].knobs;
+        for (axis, knobs) in [
+            (
+                Axis::Repeat,
+                Knobs {
+                    safety: r.safety * 0.98,
+                    ..r
+                },
+            ),
+            (
+                Axis::HalfSpeed,
+                Knobs {
+                    platen_speed: r.platen_speed * 0.5,
+                    ..r
+                },
+            ),
+        ] {
+            plans.push(Plan {
+                axis,
+                knobs,
+                own_sample: false,
+                same_as: None,
+                reference: 0,
+            });
+        }
+    }
     let push = |plans: &mut Vec<Plan>, axis: Axis, knobs: Knobs| {
         if !plans.iter().any(|p| p.knobs == knobs) {
             plans.push(Plan {
@@ -389,23 +458,29 @@ pub fn relative_errors(
     Some([((e - e0) / e0).abs(), ((y - y0) / y0).abs(), rms / y0.abs()])
 }
 
-/// Marks the runs on the Pareto front of (wall seconds, error) within each group of runs
-/// sharing a reference: no other run of the group is at most as slow and at most as wrong,
-/// and better in one of them.
-pub fn mark_pareto(runs: &mut [StudyRun]) {
+/// Marks the runs on the Pareto front of (ball-steps, error) within each group of runs
+/// sharing a reference (see [`StudyRun::pareto`]); with `noise`, also the front on which a
+/// run of reference 0 must be better by more than `noise` to dominate another.
+pub fn mark_pareto(runs: &mut [StudyRun], noise: Option<f64>) {
     let points: Vec<(usize, f64, Option<f64>)> = runs
         .iter()
-        .map(|r| (r.reference, r.wall_seconds, r.error()))
+        .map(|r| (r.reference, r.ball_steps(), r.error()))
         .collect();
-    for (i, r) in runs.iter_mut().enumerate() {
-        let (g, t, e) = points[i];
-        let Some(e) = e else {
-            r.pareto = false;
-            continue;
+    let front = |i: usize, margin: f64| {
+        let (g, c, e) = points[i];
+        let Some(e) = e else { return false };
+        !points.iter().enumerate().any(|(j, &(g2, c2, e2))| {
+            j != i
+                && g2 == g
+                && e2.is_some_and(|e2| c2 <= c && e2 + margin <= e && (c2 < c || e2 + margin < e))
+        })
+    };
+    for i in 0..runs.len() {
+        runs[i].pareto = front(i, 0.0);
+        runs[i].pareto_within_noise = match noise {
+            Some(n) if points[i].0 == 0 => front(i, n),
+            _ => false,
         };
-        r.pareto = !points.iter().enumerate().any(|(j, &(g2, t2, e2))| {
-            j != i && g2 == g && e2.is_some_and(|e2| t2 <= t && e2 <= e && (t2 < t || e2 < e))
-        });
     }
 }
 
@@ -420,9 +495,9 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
     let l = layout(&plain, &file)?;
     let m = &plain.motion;
     let base = Knobs {
-        platen_speed: norm(l.platen.1),
+        platen_speed: l.platen_speed,
         safety: m.safety,
-        local_damping: m.local_damping,
+        local_damping: tail_damping(&plain, l.bond_stage),
         density_scaling: m.density_scaling,
         scale: pack_scale(&plain).map(|(_, s)| s).unwrap_or(1.0),
     };
@@ -506,6 +581,7 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
                 reference: p.reference,
                 errors: None,
                 pareto: false,
+                pareto_within_noise: false,
             };
             match result {
                 Ok(t) => {
@@ -534,6 +610,10 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
             let keep = (runs[i].axis, runs[i].reference);
             runs[i] = runs[j].clone();
             (runs[i].axis, runs[i].reference) = keep;
+            if p.axis == Axis::Scale {
+                // its sample is the study sample
+                runs[i].pack_seconds = Some(pack_seconds);
+            }
         }
     }
     for i in 0..runs.len() {
@@ -543,10 +623,15 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
         };
         runs[i].errors = relative_errors(a, b);
     }
-    mark_pareto(&mut runs);
+    let noise = runs
+        .iter()
+        .find(|r| r.axis == Axis::Repeat)
+        .and_then(StudyRun::error);
+    mark_pareto(&mut runs, noise);
     Ok(Study {
         runs,
         pack_seconds,
+        noise,
         wall_seconds: started.elapsed().as_secs_f64(),
     })
 }
@@ -578,13 +663,13 @@ fn opt(v: Option<f64>) -> String {
 /// `speed_error.csv`: one row a run.
 pub fn csv(study: &Study) -> String {
     let mut s = String::from(
-        "run,axis,label,platen_speed_m_per_s,safety,local_damping,density_scaling,scale,balls,steps,wall_seconds,pack_seconds,elastic_modulus_pa,yield_strength_pa,error_elastic_modulus,error_yield_strength,error_curve_rms,error,reference_run,pareto,failure\n",
+        "run,axis,label,platen_speed_m_per_s,safety,local_damping,density_scaling,scale,balls,steps,ball_steps,wall_seconds,pack_seconds,elastic_modulus_pa,yield_strength_pa,error_elastic_modulus,error_yield_strength,error_curve_rms,error,reference_run,pareto,pareto_within_noise,failure\n",
     );
     for (i, r) in study.runs.iter().enumerate() {
         let k = &r.knobs;
         let e = r.errors;
         s.push_str(&format!(
-            "{i},{},{},{:?},{:?},{:?},{:?},{:?},{},{},{:.3},{},{},{},{},{},{},{},{},{},{}\n",
+            "{i},{},{},{:?},{:?},{:?},{:?},{:?},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.axis.name(),
             r.label(),
             k.platen_speed,
@@ -594,6 +679,7 @@ pub fn csv(study: &Study) -> String {
             k.scale,
             r.balls,
             r.steps,
+            r.ball_steps(),
             r.wall_seconds,
             r.pack_seconds
                 .map(|p| format!("{p:.3}"))
@@ -606,18 +692,20 @@ pub fn csv(study: &Study) -> String {
             opt(r.error()),
             r.reference,
             r.pareto,
+            r.pareto_within_noise,
             r.failure.as_deref().unwrap_or("").replace([',', '\n'], ";")
         ));
     }
     s
 }
 
-/// The Pareto chart of the numerical axes (log wall time against log error, %), with the
-/// front drawn as a line and the default run marked.
+/// The Pareto chart of the numerical axes (log wall time against log error, %): the front
+/// (drawn on ball-steps, see [`StudyRun::pareto`]) as a line, the repeat run's noise level as
+/// a dashed line, the default run marked.
 pub fn pareto_chart(study: &Study) -> LineChart {
     let mut chart = LineChart::new(
         "Speed against error (reference: error 0, not drawn)",
-        "loading wall time (s, log scale)",
+        "wall time after bonding (s, log scale)",
         "largest relative error in E, yield strength, curve (%, log scale)",
     );
     chart.log_x = true;
@@ -628,6 +716,7 @@ pub fn pareto_chart(study: &Study) -> LineChart {
         Axis::Safety,
         Axis::LocalDamping,
         Axis::DensityScaling,
+        Axis::HalfSpeed,
     ] {
         let pts: Vec<(f64, f64)> = study
             .runs
@@ -650,6 +739,12 @@ pub fn pareto_chart(study: &Study) -> LineChart {
     chart
         .series
         .push(Series::new("Pareto front", front, SeriesStyle::Line));
+    if let Some(n) = study.noise {
+        chart.guides.push(Guide {
+            label: "noise: reference repeated with a 2% smaller step".into(),
+            kind: GuideKind::Horizontal(100.0 * n),
+        });
+    }
     if let Some(e) = study
         .runs
         .iter()
@@ -696,7 +791,7 @@ pub fn write_outputs(study: &Study, out: &Path) -> std::io::Result<()> {
 /// The table printed at the end.
 pub fn report(study: &Study) -> String {
     let mut s = format!(
-        "{:22} {:>7} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}  pareto\n",
+        "{:22} {:>7} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8}  front / within noise\n",
         "run", "balls", "steps", "wall s", "E MPa", "yield", "err E%", "err y%", "err c%"
     );
     for r in &study.runs {
@@ -710,7 +805,7 @@ pub fn report(study: &Study) -> String {
                 .unwrap_or_else(|| "-".into())
         };
         s.push_str(&format!(
-            "{:22} {:>7} {:>8} {:>9.1} {:>9} {:>8} {:>8} {:>8} {:>8}  {}{}\n",
+            "{:22} {:>7} {:>8} {:>9.1} {:>9} {:>8} {:>8} {:>8} {:>8}  {} / {}{}\n",
             r.label(),
             r.balls,
             r.steps,
@@ -721,10 +816,17 @@ pub fn report(study: &Study) -> String {
             pct(1),
             pct(2),
             if r.pareto { "yes" } else { "no" },
+            if r.pareto_within_noise { "yes" } else { "no" },
             r.failure
                 .as_ref()
                 .map(|f| format!(" (failed: {f})"))
                 .unwrap_or_default()
+        ));
+    }
+    if let Some(n) = study.noise {
+        s.push_str(&format!(
+            "noise (the reference repeated with a 2% smaller step): {:.3}%\n",
+            100.0 * n
         ));
     }
     s.push_str(&format!(
@@ -738,7 +840,7 @@ pub fn report(study: &Study) -> String {
 mod tests {
     use super::*;
 
-    fn run_at(reference: usize, t: f64, e: f64) -> StudyRun {
+    fn run_at(reference: usize, cost: u64, e: f64) -> StudyRun {
         StudyRun {
             axis: Axis::PlatenSpeed,
             knobs: Knobs {
@@ -748,9 +850,10 @@ mod tests {
                 density_scaling: 1.0,
                 scale: 3.0,
             },
-            balls: 1,
-            steps: 1,
-            wall_seconds: t,
+            balls: 2,
+            steps: cost,
+            // wall time does not decide the front
+            wall_seconds: 1.0 / cost as f64,
             pack_seconds: None,
             elastic_modulus_pa: Some(1.0),
             yield_strength_pa: Some(1.0),
@@ -759,23 +862,29 @@ mod tests {
             reference,
             errors: Some([e, 0.0, 0.0]),
             pareto: false,
+            pareto_within_noise: false,
         }
     }
 
     #[test]
     fn pareto_front_drops_dominated_runs_within_a_reference_group() {
         let mut runs = vec![
-            run_at(0, 10.0, 0.0), // reference: slow, exact
-            run_at(0, 2.0, 0.01), // front
-            run_at(0, 3.0, 0.02), // dominated by the one above
-            run_at(0, 1.0, 0.05), // front: fastest
-            run_at(1, 50.0, 0.5), // other group: alone, so on its front
-            run_at(0, 2.0, 0.01), // a tie is not dominated
+            run_at(0, 10, 0.0),  // reference: slow, exact
+            run_at(0, 2, 0.01),  // front
+            run_at(0, 3, 0.02),  // dominated by the one above
+            run_at(0, 1, 0.05),  // front: cheapest
+            run_at(1, 50, 0.5),  // other group: alone, so on its front
+            run_at(0, 2, 0.01),  // a tie is not dominated
+            run_at(0, 4, 0.045), // dominated, but only by less than the noise
         ];
         runs[2].axis = Axis::Safety;
-        mark_pareto(&mut runs);
+        mark_pareto(&mut runs, Some(0.015));
         let front: Vec<bool> = runs.iter().map(|r| r.pareto).collect();
-        assert_eq!(front, vec![true, true, false, true, true, true]);
+        assert_eq!(front, vec![true, true, false, true, true, true, false]);
+        // within the noise of 0.015: 0.02 is not beaten by 0.01 by more than the noise, but
+        // 0.045 is; the other group has no noise figure
+        let noisy: Vec<bool> = runs.iter().map(|r| r.pareto_within_noise).collect();
+        assert_eq!(noisy, vec![true, true, true, true, false, true, false]);
     }
 
     #[test]
@@ -794,10 +903,22 @@ mod tests {
         assert_eq!(plans[0].knobs.safety, 0.3);
         assert_eq!(plans[0].knobs.scale, 3.0);
         assert_eq!(plans[1].knobs, Knobs { scale: 3.0, ..base });
-        // reference and default, then 6 speeds, 5 safeties, 4 dampings and 3 densities less
-        // the default's value on each axis
+        // reference, default, the two reference checks, then 6 speeds, 5 safeties, 4
+        // dampings and 3 densities less the default's value on each axis
         let numeric = plans.iter().filter(|p| p.axis != Axis::Scale).count();
-        assert_eq!(numeric, 2 + 5 + 4 + 3 + 2);
+        assert_eq!(numeric, 4 + 5 + 4 + 3 + 2);
+        assert_eq!(plans[2].axis, Axis::Repeat);
+        assert_eq!(plans[2].knobs.safety, 0.3 * 0.98);
+        assert_eq!(plans[3].axis, Axis::HalfSpeed);
+        assert_eq!(plans[3].knobs.platen_speed, 0.0625);
+        // a scenario already at the reference's settings runs it once
+        let at_reference = Knobs {
+            platen_speed: 0.125,
+            safety: 0.3,
+            ..base
+        };
+        let p = plan(&at_reference, &st);
+        assert_eq!((p[1].axis, p[1].same_as), (Axis::Default, Some(0)));
         let scales: Vec<(f64, bool, Option<usize>, usize)> = plans
             .iter()
             .filter(|p| p.axis == Axis::Scale)

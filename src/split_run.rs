@@ -6,12 +6,13 @@
 //! A tail run behaves like a run of the whole scenario with the tail's settings: the split
 //! stage's contact models are applied again (they may be the quantity under study), and the
 //! tail scenario's motion settings (time-step safety, local damping, density scaling) replace
-//! those the sample was packed with.
+//! those the sample was packed with; a local damping set by a stage up to the split stays in
+//! force, as it would in a whole run.
 
 use std::time::Instant;
 
 use crate::analysis::curve::CurvePoint;
-use crate::resources::SimClock;
+use crate::resources::{LocalDamping, SimClock};
 use crate::runner::run_protocol;
 use crate::sample::SampleState;
 use crate::scenario::{LoadedScenario, TableKind, build};
@@ -77,8 +78,18 @@ pub fn run_tail(
         sim.world
             .insert_resource(build::features(&models, full.motion.rotation));
         crate::systems::contact::refresh_stiffness(&mut sim.world);
+        // new stiffnesses: the first step re-lists the pairs and re-derives the time step
+        crate::systems::broadphase::request_rebuild(&mut sim.world);
     }
     build::apply_motion(&mut sim, &full.motion, sample_density_scaling);
+    // a damping set by a stage up to the split stays in force, as in a whole run
+    if let Some(d) = full.stages[..=split.min(full.stages.len().saturating_sub(1))]
+        .iter()
+        .rev()
+        .find_map(|st| st.local_damping)
+    {
+        sim.world.insert_resource(LocalDamping(d));
+    }
     let start_step = sim.world.resource::<SimClock>().step;
     let mut tail = full.clone();
     tail.stages

@@ -21,6 +21,7 @@ fn study_compares_every_run_with_its_reference() {
         local_dampings: vec![0.7],
         density_scalings: vec![1.0, 16.0],
         scales: vec![5.0, 6.0],
+        check_reference: true,
         jobs: 2,
         overrides: vec!["stage.load.until.strain=0.1".to_string()],
         quiet: true,
@@ -41,6 +42,18 @@ fn study_compares_every_run_with_its_reference() {
     assert_eq!((r0.knobs.platen_speed, r0.knobs.safety), (0.5, 0.5));
     assert_eq!(r0.errors, Some([0.0, 0.0, 0.0]));
     assert!(r0.pareto);
+    // its checks: the repeat's error is the noise figure; half the speed is close to it
+    let repeat = find(Axis::Repeat, &|_| true);
+    assert_eq!(study.noise, runs[repeat].error());
+    assert!(study.noise.unwrap() > 0.0);
+    let half = find(Axis::HalfSpeed, &|k| k.platen_speed == 0.25);
+    assert!(runs[half].steps > r0.steps);
+    assert!(
+        runs[half].error().unwrap()
+            < runs[find(Axis::PlatenSpeed, &|k| k.platen_speed == 4.0)]
+                .error()
+                .unwrap()
+    );
     // the default run takes fewer steps than the reference (safety 0.8 against 0.5)
     let d = find(Axis::Default, &|_| true);
     assert!(runs[d].steps < r0.steps);
@@ -94,4 +107,12 @@ fn study_refuses_a_scenario_without_bonding_or_loading() {
     };
     let e = speed_error::run(&scenario(), &bad).unwrap_err();
     assert!(e.0.contains("motion.safety"), "{e}");
+    let with = |o: &str| StudySettings {
+        overrides: vec![o.to_string()],
+        ..StudySettings::default()
+    };
+    let e = speed_error::run(&scenario(), &with("motion.time_step=1e-8")).unwrap_err();
+    assert!(e.0.contains("motion.time_step"), "{e}");
+    let e = speed_error::run(&scenario(), &with("stage.load.until={ steps = 100 }")).unwrap_err();
+    assert!(e.0.contains("until.strain"), "{e}");
 }

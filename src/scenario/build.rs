@@ -209,9 +209,19 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         sim.world.insert_resource(models);
         sim.world
             .insert_resource(features(&models, s.motion.rotation));
-        // the scenario's step rule and damping; masses stay the sample's (with the density
-        // scaling it was packed with)
-        apply_motion(&mut sim, &s.motion, s.motion.density_scaling);
+        // the scenario's step rule and damping; masses are the sample's (with the density
+        // scaling it was packed with), so a scaling stated here could not act
+        if s.motion.density_scaling != 1.0 {
+            return Err(ScenarioError::new(
+                &file,
+                "motion.density_scaling",
+                format!(
+                    "{}: balls from a sample file keep the masses they were packed with; set the density scaling in the scenario that packs the sample (allowed here: 1)",
+                    s.motion.density_scaling
+                ),
+            ));
+        }
+        apply_motion(&mut sim, &s.motion, 1.0);
         set_skin_from_balls(&mut sim, s.motion.skin);
     } else if let Some(rel) = &s.bodies.xyzr {
         let path = base.join(rel);
@@ -235,8 +245,9 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
 }
 
 /// Puts `motion`'s time-step rule, local damping and density scaling on a restored
-/// sample whose masses carry `sample_density_scaling`. The step is re-derived from the
-/// critical step at once, so the first tail step already uses the new rule.
+/// sample whose masses carry `sample_density_scaling`. The step is set from the sample's
+/// last critical step (scaled with the masses) at once, so the first step already uses the
+/// new rule; the next neighbour-list rebuild re-derives it from the current stiffnesses.
 pub fn apply_motion(sim: &mut Simulation, motion: &Motion, sample_density_scaling: f64) {
     let ratio = motion.density_scaling / sample_density_scaling;
     if ratio != 1.0 {
