@@ -279,17 +279,6 @@ fn layout(s: &Scenario, file: &str) -> Result<Layout, StudyError> {
     })
 }
 
-/// The local damping in force when the stage after `split` starts (stage actions win over the
-/// motion section, the last one before that stage counts).
-pub fn tail_damping(s: &Scenario, split: usize) -> f64 {
-    s.stages
-        .iter()
-        .take(split + 2)
-        .rev()
-        .find_map(|st| st.local_damping)
-        .unwrap_or(s.motion.local_damping)
-}
-
 fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
@@ -497,7 +486,7 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
     let base = Knobs {
         platen_speed: l.platen_speed,
         safety: m.safety,
-        local_damping: tail_damping(&plain, l.bond_stage),
+        local_damping: split_run::damping_in_force(&plain, l.bond_stage + 1),
         density_scaling: m.density_scaling,
         scale: pack_scale(&plain).map(|(_, s)| s).unwrap_or(1.0),
     };

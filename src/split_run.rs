@@ -14,11 +14,11 @@ use std::time::Instant;
 use crate::analysis::curve::CurvePoint;
 use crate::resources::{LocalDamping, SimClock};
 use crate::runner::run_protocol;
+use crate::sample;
 use crate::sample::SampleState;
-use crate::scenario::{LoadedScenario, TableKind, build};
+use crate::scenario::{LoadedScenario, Scenario, TableKind, build};
 use crate::systems::contact::model::ContactModels;
 use crate::systems::output::recorders::Recorders;
-use crate::{Simulation, sample};
 
 /// Runs the stages `0..=split` of `loaded` (no snapshots, no sample files) and returns the
 /// sample as that last stage leaves it.
@@ -83,13 +83,8 @@ pub fn run_tail(
     }
     build::apply_motion(&mut sim, &full.motion, sample_density_scaling);
     // a damping set by a stage up to the split stays in force, as in a whole run
-    if let Some(d) = full.stages[..=split.min(full.stages.len().saturating_sub(1))]
-        .iter()
-        .rev()
-        .find_map(|st| st.local_damping)
-    {
-        sim.world.insert_resource(LocalDamping(d));
-    }
+    sim.world
+        .insert_resource(LocalDamping(damping_in_force(full, split)));
     let start_step = sim.world.resource::<SimClock>().step;
     let mut tail = full.clone();
     tail.stages
@@ -104,7 +99,13 @@ pub fn run_tail(
         return Err(f.to_string());
     }
     let steps = sim.world.resource::<SimClock>().step - start_step;
-    let curve = stress_strain_curve(&sim).unwrap_or_default();
+    let curve = sim
+        .world
+        .resource::<Recorders>()
+        .tables
+        .get(&TableKind::StressStrain)
+        .and_then(|t| t.curve())
+        .unwrap_or_default();
     Ok(TailRun {
         curve,
         steps,
@@ -113,19 +114,13 @@ pub fn run_tail(
     })
 }
 
-/// The `(strain, stress)` rows of the simulation's `stress_strain` table.
-pub fn stress_strain_curve(sim: &Simulation) -> Result<Vec<CurvePoint>, String> {
-    let table = sim
-        .world
-        .resource::<Recorders>()
-        .tables
-        .get(&TableKind::StressStrain)
-        .ok_or_else(|| "no stress_strain table was recorded".to_string())?;
-    let (Some(e), Some(s)) = (table.column("strain"), table.column("stress_pa")) else {
-        return Err("the stress_strain table lacks strain or stress_pa".into());
-    };
-    Ok(e.into_iter()
-        .zip(s)
-        .map(|(strain, stress)| CurvePoint { strain, stress })
-        .collect())
+/// The local damping in force once stage `stage` has started: the last stage up to it that
+/// sets one, else the motion section's.
+pub fn damping_in_force(s: &Scenario, stage: usize) -> f64 {
+    s.stages
+        .iter()
+        .take(stage + 1)
+        .rev()
+        .find_map(|st| st.local_damping)
+        .unwrap_or(s.motion.local_damping)
 }

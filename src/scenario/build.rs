@@ -435,27 +435,15 @@ pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
 /// After a strain-controlled stage that recorded the stress-strain curve: E, yield strength
 /// and the rest of the uniaxial figures into the report, and the Fig. 16 chart.
 pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
-    use crate::analysis::curve::CurvePoint;
-    let Some(table) = sim
+    let Some(curve) = sim
         .world
         .resource::<Recorders>()
         .tables
         .get(&TableKind::StressStrain)
-        .cloned()
+        .and_then(|t| t.curve())
     else {
         return;
     };
-    let (Some(strain), Some(stress)) = (table.column("strain"), table.column("stress_pa")) else {
-        return;
-    };
-    let curve: Vec<CurvePoint> = strain
-        .iter()
-        .zip(&stress)
-        .map(|(e, s)| CurvePoint {
-            strain: *e,
-            stress: *s,
-        })
-        .collect();
     let result = crate::analysis::uniaxial::measure(&curve);
     let speed = sim
         .world

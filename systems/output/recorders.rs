@@ -37,6 +37,18 @@ impl Table {
         Some(self.rows.iter().map(|r| r[i]).collect())
     }
 
+    /// The `(strain, stress_pa)` rows as a curve (None without those columns).
+    pub fn curve(&self) -> Option<Vec<crate::analysis::curve::CurvePoint>> {
+        let (strain, stress) = (self.column("strain")?, self.column("stress_pa")?);
+        Some(
+            strain
+                .into_iter()
+                .zip(stress)
+                .map(|(strain, stress)| crate::analysis::curve::CurvePoint { strain, stress })
+                .collect(),
+        )
+    }
+
     /// CSV text: a header line and one line per row, numbers in shortest round-trip form.
     pub fn to_csv(&self) -> String {
         let mut s = self.columns.join(",");
