@@ -160,9 +160,23 @@ pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timin
         checksum,
         ..Default::default()
     };
+    let (systems, core) = time_systems(sim, steps.clamp(1, 200), pairs);
+    timing.systems = systems;
+    timing.core_ns_per_pair_step = core;
+    Ok(timing)
+}
+
+/// Times each hot system alone on the current state, `reps` runs in five batches, in ns per
+/// listed pair per step (the fastest batch: the machine is shared); also returns the sum of
+/// force, accumulation and integration. The state moves on while it runs.
+pub fn time_systems(
+    sim: &mut Simulation,
+    reps: u64,
+    pairs: usize,
+) -> (Vec<(&'static str, f64)>, f64) {
+    let mut out = Vec::new();
     let rotation = sim.world.resource::<ModelFeatures>().rotation;
     let mut core = 0.0;
-    let reps = steps.clamp(1, 200);
     // the minimum over five batches: the machine is shared, the fastest batch is the one
     // least disturbed
     let time_one = |name: &'static str, sched: &mut Schedule, sim: &mut Simulation| {
@@ -201,17 +215,26 @@ pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timin
     }
     scheds.push(("integrate", s));
     let mut s = Schedule::default();
-    s.add_systems(crate::systems::broadphase::check_displacements);
+    // the systems timed before moved the balls past the skin without a rebuild; the check
+    // returns at once when a rebuild is already due, so the flag is cleared before each run
+    s.add_systems(
+        (
+            |mut list: ResMut<crate::systems::broadphase::NeighborList>| {
+                list.rebuild_requested = false;
+            },
+            crate::systems::broadphase::check_displacements,
+        )
+            .chain(),
+    );
     scheds.push(("displacement_check", s));
     for (name, mut sched) in scheds {
         let (n, ns) = time_one(name, &mut sched, sim);
         if n != "displacement_check" {
             core += ns;
         }
-        timing.systems.push((n, ns));
+        out.push((n, ns));
     }
-    timing.core_ns_per_pair_step = core;
-    Ok(timing)
+    (out, core)
 }
 
 /// Prints a timing as `prefix_key=value` lines.
@@ -427,6 +450,14 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
     run.rebuilds = rebuilds(sim) - r0;
     run.checksum = state_checksum(&mut sim.world);
     Ok(run)
+}
+
+/// After a run: each hot system alone on the final state ([`time_systems`], 200 runs),
+/// with the listed pairs it divides by.
+pub fn system_breakdown(sim: &mut Simulation) -> (usize, Vec<(&'static str, f64)>, f64) {
+    let (_, pairs) = count_contacts(sim);
+    let (systems, core) = time_systems(sim, 200, pairs);
+    (pairs, systems, core)
 }
 
 /// Writes a peer force history as CSV (`step,time_s,ztop_m,fz_wall_on_balls_n,

@@ -440,9 +440,10 @@ fn bench_peer(
         };
         let result = pool.install(|| {
             let mut sim = bench::peer_scene(root)?;
-            bench::run_peer(&mut sim, warmup, steps)
+            let run = bench::run_peer(&mut sim, warmup, steps)?;
+            Ok::<_, String>((run, bench::system_breakdown(&mut sim)))
         });
-        let run = match result {
+        let (run, (pairs, systems, core)) = match result {
             Ok(r) => r,
             Err(e) => {
                 eprintln!("error: {e}");
@@ -457,6 +458,13 @@ fn bench_peer(
         println!("{p}_ns_per_particle_step={:.2}", run.ns_per_particle_step());
         println!("{p}_ns_per_contact_step={:.2}", run.ns_per_contact_step());
         println!("{p}_rebuilds={}", run.rebuilds);
+        println!("{p}_listed_pairs={pairs} (at the end)");
+        println!(
+            "{p}_core_ns_per_pair_step={core:.2} (force + accumulation + integration, each alone after the run)"
+        );
+        for (name, ns) in &systems {
+            println!("{p}_{name}_ns_per_pair_step={ns:.2}");
+        }
         if let Some(bytes) = bench::peak_memory_bytes() {
             println!(
                 "{p}_peak_memory_bytes_per_ball={:.0} (process VmHWM so far)",

@@ -62,3 +62,25 @@ fn peer_scene_is_the_same_on_one_and_two_threads() {
     assert_eq!(a.checksum, b.checksum);
     assert_eq!(a.history, b.history);
 }
+
+/// The bench's per-system breakdown (`csbdem bench --scene peer` prints it after each run)
+/// names the hot systems in order, gives each a finite positive figure per listed pair, and
+/// its core figure is the sum of force, accumulation and integration.
+#[test]
+fn system_breakdown_reports_every_hot_system() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sim = bench::peer_scene(root).expect("the peer scene");
+    bench::run_peer(&mut sim, 5, 20).expect("the run");
+    let (pairs, systems, core) = bench::system_breakdown(&mut sim);
+    assert!(pairs > 100_000, "{pairs} listed pairs");
+    let names: Vec<&str> = systems.iter().map(|s| s.0).collect();
+    assert_eq!(
+        names,
+        ["force", "accumulate", "integrate", "displacement_check"]
+    );
+    for (name, ns) in &systems {
+        assert!(ns.is_finite() && *ns > 0.0, "{name}: {ns}");
+    }
+    let sum: f64 = systems[..3].iter().map(|s| s.1).sum();
+    assert!((core - sum).abs() <= 1e-12 * core, "{core} against {sum}");
+}
