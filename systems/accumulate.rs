@@ -21,9 +21,15 @@ pub fn reset_forces(
     if let Ok(chunks) = balls.contiguous_iter_mut()
         && let Some((mut f, mut t)) = single_chunk(chunks, "balls")
     {
-        f.bypass_change_detection().fill(Force::default());
+        // in parallel: on two threads a serial fill of both columns is a tenth of the
+        // accumulation's time
+        f.bypass_change_detection()
+            .par_chunks_mut(CHUNK)
+            .for_each(|c| c.fill(Force::default()));
         if features.rotation {
-            t.bypass_change_detection().fill(Torque::default());
+            t.bypass_change_detection()
+                .par_chunks_mut(CHUNK)
+                .for_each(|c| c.fill(Torque::default()));
         }
     }
     for mut w in walls.iter_mut() {
