@@ -21,8 +21,8 @@ pub fn reset_forces(
     if let Ok(chunks) = balls.contiguous_iter_mut()
         && let Some((mut f, mut t)) = single_chunk(chunks, "balls")
     {
-        // in parallel: on two threads a serial fill of both columns is a tenth of the
-        // accumulation's time
+        // in parallel: at two threads a serial fill cost a fifth of the accumulation's time
+        // (docs/performance.md); fixed chunks, so the result is the same on any thread count
         f.bypass_change_detection()
             .par_chunks_mut(CHUNK)
             .for_each(|c| c.fill(Force::default()));
