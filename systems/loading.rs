@@ -32,11 +32,31 @@ pub struct SpecimenReading {
     pub bottom_force: f64,
 }
 
+/// Where each platen's entity was last found. The specimen is read every step and a new
+/// query state allocates; the cache is checked on every use (a restore respawns the walls).
+#[derive(Resource, Default)]
+struct PlatenEntities(Vec<(WallId, Entity)>);
+
 fn platen(world: &mut World, id: WallId) -> Option<(WallPlane, WallForce)> {
-    let mut q = world.query_filtered::<(&WallId, &WallPlane, &WallForce), With<Wall>>();
-    q.iter(world)
-        .find(|(w, _, _)| **w == id)
-        .map(|(_, p, f)| (*p, *f))
+    let cached = world
+        .get_resource::<PlatenEntities>()
+        .and_then(|c| c.0.iter().find(|(w, _)| *w == id).map(|(_, e)| *e))
+        .filter(|&e| world.get::<WallId>(e) == Some(&id) && world.get::<Wall>(e).is_some());
+    let entity = match cached {
+        Some(e) => e,
+        None => {
+            let mut q = world.query_filtered::<(Entity, &WallId), With<Wall>>();
+            let e = q.iter(world).find(|(_, w)| **w == id).map(|(e, _)| e)?;
+            let mut cache = world.get_resource_or_insert_with(PlatenEntities::default);
+            cache.0.retain(|(w, _)| *w != id);
+            cache.0.push((id, e));
+            e
+        }
+    };
+    Some((
+        *world.get::<WallPlane>(entity)?,
+        *world.get::<WallForce>(entity)?,
+    ))
 }
 
 /// The platen gap measured along the bottom platen's normal, m.

@@ -255,17 +255,21 @@ fn current_strain(world: &mut World) -> f64 {
 /// The trigger: a snapshot when the strain first reaches the next target, a bare VTK frame
 /// on the `vtk_every` steps.
 pub fn take_snapshots(world: &mut World) {
-    let Some(plan) = world
-        .get_resource::<Snapshots>()
-        .and_then(|s| s.plan.clone())
-    else {
+    // the plan is read in place, not cloned: this runs every step
+    fn plan(world: &World) -> Option<&SnapshotPlan> {
+        world
+            .get_resource::<Snapshots>()
+            .and_then(|s| s.plan.as_ref())
+    }
+    let Some((mut next, vtk_every)) = plan(world).map(|p| (p.next, p.vtk_every)) else {
         return;
     };
     let strain = current_strain(world);
     let mut took = false;
-    let mut next = plan.next;
-    while next < plan.targets.len() && reached(strain, plan.targets[next]) {
-        record(world, Some(plan.targets[next]));
+    while let Some(target) = plan(world).and_then(|p| p.targets.get(next).copied())
+        && reached(strain, target)
+    {
+        record(world, Some(target));
         next += 1;
         took = true;
     }
@@ -273,7 +277,7 @@ pub fn take_snapshots(world: &mut World) {
         p.next = next;
     }
     let step = world.resource::<SimClock>().step;
-    if !took && plan.vtk_every.is_some_and(|n| step.is_multiple_of(n)) {
+    if !took && vtk_every.is_some_and(|n| step.is_multiple_of(n)) {
         let g = gather(world);
         push_frame(world, &g, strain);
     }

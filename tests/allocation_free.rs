@@ -64,11 +64,10 @@ fn steps_between_rebuilds_allocate_nothing() {
 
 /// The paper's CSB loading (scale 3.0, packing cut short): the hot systems of a step (reset,
 /// displacement check, the CSB force kernel with shear and rotation, accumulation,
-/// integration) allocate nothing either. The whole step does allocate a little (the
-/// specimen reading builds a wall query; tens of allocations a step, microseconds against a
-/// millisecond step): the test prints that count and does not assert it.
+/// integration) allocate nothing either, and neither do whole loading steps that do not
+/// measure or record (the specimen reading and the snapshot trigger run in every one).
 #[test]
-fn csb_loading_hot_systems_allocate_nothing() {
+fn csb_loading_steps_allocate_nothing() {
     use bevy_ecs::schedule::{IntoScheduleConfigs, Schedule};
     use csbdem::runner::run_protocol;
     use csbdem::scenario::{self, build};
@@ -123,8 +122,7 @@ fn csb_loading_hot_systems_allocate_nothing() {
         allocated, 0,
         "{allocated} allocations in 40 runs of the hot systems"
     );
-    // reported, not asserted: whole steps between a record (every 100) and a measurement
-    // (every 50), for docs/performance.md
+    // whole steps between a record (every 100 steps) and a measurement (every 50)
     let whole = pool.install(|| {
         let step = sim.world.resource::<csbdem::resources::SimClock>().step;
         sim.step_n(100 - step % 100 + 1)
@@ -134,4 +132,8 @@ fn csb_loading_hot_systems_allocate_nothing() {
         ALLOCATIONS.load(Ordering::Relaxed) - before
     });
     println!("{whole} allocations in 40 whole CSB loading steps");
+    assert_eq!(
+        whole, 0,
+        "{whole} allocations in 40 whole CSB loading steps"
+    );
 }
