@@ -237,6 +237,16 @@ pub fn time_systems(
     (out, core)
 }
 
+/// Prints the figures of [`time_systems`] as `prefix_key=value` lines.
+pub fn print_systems(prefix: &str, systems: &[(&'static str, f64)], core: f64) {
+    println!(
+        "{prefix}_core_ns_per_pair_step={core:.2} (force + accumulation + integration, each alone)"
+    );
+    for (name, ns) in systems {
+        println!("{prefix}_{name}_ns_per_pair_step={ns:.2}");
+    }
+}
+
 /// Prints a timing as `prefix_key=value` lines.
 pub fn print(prefix: &str, t: &Timing) {
     println!("{prefix}_balls={}", t.balls);
@@ -247,13 +257,7 @@ pub fn print(prefix: &str, t: &Timing) {
         t.ns_per_particle_step
     );
     println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
-    println!(
-        "{prefix}_core_ns_per_pair_step={:.2} (force + accumulation + integration)",
-        t.core_ns_per_pair_step
-    );
-    for (name, ns) in &t.systems {
-        println!("{prefix}_{name}_ns_per_pair_step={ns:.2}");
-    }
+    print_systems(prefix, &t.systems, t.core_ns_per_pair_step);
     println!("{prefix}_rebuilds={}", t.rebuilds);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }

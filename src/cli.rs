@@ -19,6 +19,46 @@ pub struct Cli {
     pub command: Command,
 }
 
+/// The options of the commands that run a scenario many times (sweep, calibrate, study).
+#[derive(clap::Args, Debug)]
+pub struct BatchArgs {
+    /// Fixed overrides applied to every run (calibrate keeps them in calibrated.toml).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Output folder (default: out/<scenario name>_sweep, _calibration or _speed_error).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Runs at once (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// No progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl BatchArgs {
+    /// `--jobs`, or the number of cores.
+    fn jobs(&self) -> usize {
+        self.jobs.unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
+    }
+
+    /// `--out`, or `out/<scenario name>_<suffix>` (the scenario is loaded with `--set` for
+    /// its name, so a bad file or key is reported here).
+    fn out_dir(&self, scenario_path: &std::path::Path, suffix: &str) -> Result<PathBuf, String> {
+        let name = scenario::load(scenario_path, &self.set)
+            .map_err(|e| e.to_string())?
+            .name();
+        Ok(self
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_{suffix}"))))
+    }
+}
+
 /// Subcommands.
 #[derive(Subcommand, Debug)]
 pub enum Command {
@@ -56,18 +96,9 @@ pub enum Command {
         /// A swept key and its values: `key=v1,v2,...` (repeat for a grid).
         #[arg(long = "param", value_name = "KEY=V1,V2", required = true)]
         params: Vec<String>,
-        /// Fixed overrides applied to every point.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Output folder (default: out/<scenario name>_sweep).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Points run at once (default: the number of cores).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// No progress lines.
-        #[arg(long)]
-        quiet: bool,
+        /// `--set`, `--out`, `--jobs`, `--quiet`.
+        #[command(flatten)]
+        batch: BatchArgs,
     },
     /// Fit the CSB parameters (emod, eps_ysc, rsc) to a target E, yield strength, plateau
     /// slope or curve (writes calibration.csv and calibrated.toml).
@@ -97,18 +128,9 @@ pub enum Command {
         /// Skip the confirmation run at the scenario's own scale.
         #[arg(long)]
         no_confirm: bool,
-        /// Fixed overrides applied to every run (kept in calibrated.toml).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Output folder (default: out/<scenario name>_calibration).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Evaluations at once (default: the number of cores).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// No progress lines.
-        #[arg(long)]
-        quiet: bool,
+        /// `--set`, `--out`, `--jobs`, `--quiet`.
+        #[command(flatten)]
+        batch: BatchArgs,
     },
     /// Studies that run a scenario many times and report on the set.
     Study {
@@ -170,18 +192,9 @@ pub enum StudyCommand {
         /// converged); they cost about three reference runs.
         #[arg(long)]
         no_reference_check: bool,
-        /// Fixed overrides applied to every run.
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Output folder (default: out/<scenario name>_speed_error).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Runs at once (default: the number of cores).
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// No progress lines.
-        #[arg(long)]
-        quiet: bool,
+        /// `--set`, `--out`, `--jobs`, `--quiet`.
+        #[command(flatten)]
+        batch: BatchArgs,
     },
 }
 
@@ -192,11 +205,8 @@ pub fn main() -> ExitCode {
         Command::Sweep {
             scenario,
             params,
-            set,
-            out,
-            jobs,
-            quiet,
-        } => sweep(&scenario, &params, &set, out, jobs, quiet),
+            batch,
+        } => sweep(&scenario, &params, &batch),
         Command::Study { study } => study_command(study),
         Command::Bench {
             scene,
@@ -217,10 +227,7 @@ pub fn main() -> ExitCode {
             tolerance,
             scale_first,
             no_confirm,
-            set,
-            out,
-            jobs,
-            quiet,
+            batch,
         } => {
             let args = CalibrateArgs {
                 targets,
@@ -230,10 +237,7 @@ pub fn main() -> ExitCode {
                 tolerance,
                 scale_first,
                 confirm: !no_confirm,
-                set,
-                out,
-                jobs,
-                quiet,
+                batch,
             };
             calibrate(&scenario, args)
         }
@@ -459,12 +463,7 @@ fn bench_peer(
         println!("{p}_ns_per_contact_step={:.2}", run.ns_per_contact_step());
         println!("{p}_rebuilds={}", run.rebuilds);
         println!("{p}_listed_pairs={pairs} (at the end)");
-        println!(
-            "{p}_core_ns_per_pair_step={core:.2} (force + accumulation + integration, each alone after the run)"
-        );
-        for (name, ns) in &systems {
-            println!("{p}_{name}_ns_per_pair_step={ns:.2}");
-        }
+        bench::print_systems(&p, &systems, core);
         if let Some(bytes) = bench::peak_memory_bytes() {
             println!(
                 "{p}_peak_memory_bytes_per_ball={:.0} (process VmHWM so far)",
@@ -497,14 +496,8 @@ fn bench_peer(
     ExitCode::SUCCESS
 }
 
-fn sweep(
-    scenario_path: &std::path::Path,
-    params: &[String],
-    set: &[String],
-    out: Option<PathBuf>,
-    jobs: Option<usize>,
-    quiet: bool,
-) -> ExitCode {
+fn sweep(scenario_path: &std::path::Path, params: &[String], batch: &BatchArgs) -> ExitCode {
+    let (set, quiet, jobs) = (&batch.set, batch.quiet, batch.jobs());
     let params: Result<Vec<_>, _> = params
         .iter()
         .map(|p| crate::sweep::parse_param(p))
@@ -516,19 +509,13 @@ fn sweep(
             return ExitCode::from(2);
         }
     };
-    let name = match scenario::load(scenario_path, set) {
-        Ok(l) => l.name(),
+    let out = match batch.out_dir(scenario_path, "sweep") {
+        Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
-    let out = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_sweep")));
-    let jobs = jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
     if let Err(e) = std::fs::create_dir_all(&out) {
         eprintln!("error: cannot create {}: {e}", out.display());
         return ExitCode::FAILURE;
@@ -578,10 +565,7 @@ fn study_command(study: StudyCommand) -> ExitCode {
         density_scalings,
         scales,
         no_reference_check,
-        set,
-        out,
-        jobs,
-        quiet,
+        batch,
     } = study;
     let usage = |e: String| {
         eprintln!("error: {e}");
@@ -607,11 +591,10 @@ fn study_command(study: StudyCommand) -> ExitCode {
             "--platen-speeds: {v} is outside the allowed range (0, inf) m/s"
         ));
     }
-    let name = match scenario::load(&scenario_path, &set) {
-        Ok(l) => l.name(),
-        Err(e) => return usage(e.to_string()),
+    let out = match batch.out_dir(&scenario_path, "speed_error") {
+        Ok(o) => o,
+        Err(e) => return usage(e),
     };
-    let out = out.unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_speed_error")));
     let settings = se::StudySettings {
         study_scale: scale,
         platen_speeds,
@@ -620,13 +603,9 @@ fn study_command(study: StudyCommand) -> ExitCode {
         density_scalings,
         scales,
         check_reference: !no_reference_check,
-        jobs: jobs.unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        }),
-        overrides: set,
-        quiet,
+        jobs: batch.jobs(),
+        overrides: batch.set,
+        quiet: batch.quiet,
     };
     let study = match se::run(&scenario_path, &settings) {
         Ok(s) => s,
@@ -664,10 +643,7 @@ struct CalibrateArgs {
     tolerance: f64,
     scale_first: Option<f64>,
     confirm: bool,
-    set: Vec<String>,
-    out: Option<PathBuf>,
-    jobs: Option<usize>,
-    quiet: bool,
+    batch: BatchArgs,
 }
 
 fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
@@ -696,13 +672,10 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
     if targets == cal::Targets::default() {
         return usage("give at least one --target or a --target-curve".into());
     }
-    let name = match scenario::load(scenario_path, &a.set) {
-        Ok(l) => l.name(),
-        Err(e) => return usage(e.to_string()),
+    let out = match a.batch.out_dir(scenario_path, "calibration") {
+        Ok(o) => o,
+        Err(e) => return usage(e),
     };
-    let out = a
-        .out
-        .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_calibration")));
     let settings = cal::Settings {
         free,
         targets,
@@ -710,14 +683,10 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
         tolerance: a.tolerance,
         scale_first: a.scale_first,
         confirm: a.confirm,
-        jobs: a.jobs.unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        }),
-        overrides: a.set,
+        jobs: a.batch.jobs(),
+        overrides: a.batch.set,
         start: None,
-        verbose: !a.quiet,
+        verbose: !a.batch.quiet,
     };
     let result = match cal::calibrate(scenario_path, &settings) {
         Ok(r) => r,
