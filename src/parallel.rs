@@ -1,13 +1,20 @@
 //! Deterministic parallel loops: results must not depend on the thread count.
 //!
-//! Work is cut into chunks of a fixed size (not a size that depends on the number of
-//! threads), and reductions add the chunk results in chunk order, so 1 and 2 threads give
-//! the same bits.
+//! Reductions cut their work into chunks of a fixed size (not a size that depends on the
+//! number of threads) and add the chunk results in chunk order, so 1 and 2 threads give the
+//! same bits. Loops whose rows do not interact use a smaller task size, tuned for balance.
 
 use rayon::prelude::*;
 
-/// Rows per parallel work item; fixed so that reductions are thread-count independent.
+/// Rows per partial sum in reductions; fixed so that sums are thread-count independent
+/// (changing it changes their rounding, and so results).
 pub const CHUNK: usize = 2048;
+
+/// Rows per parallel task in loops whose rows are independent of each other (contact
+/// forces, accumulation onto balls, integration). No sum crosses rows there, so this size
+/// does not change results and is tuned for balance alone: with 512, two threads share a
+/// 4,167-ball scene in nine tasks instead of three (docs/performance.md).
+pub const ROWS_PER_TASK: usize = 512;
 
 /// Sum of `f(i)` for `i` in `0..n`, added in a fixed order whatever the thread count.
 pub fn sum_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {

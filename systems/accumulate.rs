@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use super::broadphase::ContactAdjacency;
 use crate::components::*;
-use crate::parallel::CHUNK;
+use crate::parallel::ROWS_PER_TASK;
 use crate::resources::ModelFeatures;
 use crate::table::single_chunk;
 
@@ -22,13 +22,13 @@ pub fn reset_forces(
         && let Some((mut f, mut t)) = single_chunk(chunks, "balls")
     {
         // in parallel: at two threads a serial fill cost a fifth of the accumulation's time
-        // (docs/performance.md); fixed chunks, so the result is the same on any thread count
+        // (docs/performance.md); a fill, so the task size cannot change the result
         f.bypass_change_detection()
-            .par_chunks_mut(CHUNK)
+            .par_chunks_mut(ROWS_PER_TASK)
             .for_each(|c| c.fill(Force::default()));
         if features.rotation {
             t.bypass_change_detection()
-                .par_chunks_mut(CHUNK)
+                .par_chunks_mut(ROWS_PER_TASK)
                 .for_each(|c| c.fill(Torque::default()));
         }
     }
@@ -64,11 +64,14 @@ pub fn accumulate_forces(
         return; // no rebuild yet: no contacts
     }
     let rotation = features.rotation;
-    (force.par_chunks_mut(CHUNK), torque.par_chunks_mut(CHUNK))
+    (
+        force.par_chunks_mut(ROWS_PER_TASK),
+        torque.par_chunks_mut(ROWS_PER_TASK),
+    )
         .into_par_iter()
         .enumerate()
         .for_each(|(c, (fchunk, tchunk))| {
-            let base = c * CHUNK;
+            let base = c * ROWS_PER_TASK;
             for k in 0..fchunk.len() {
                 let i = base + k;
                 let mut f = DVec3::ZERO;

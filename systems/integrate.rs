@@ -8,7 +8,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::components::*;
-use crate::parallel::CHUNK;
+use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{Gravity, Health, LocalDamping, SimClock, TimeStep};
 use crate::table::single_chunk;
 
@@ -63,11 +63,11 @@ pub fn integrate_translation(
     let g = gravity.0;
     let alpha = damping.0;
     let bad: Option<usize> = (
-        pos.bypass_change_detection().par_chunks_mut(CHUNK),
-        vel.bypass_change_detection().par_chunks_mut(CHUNK),
-        force.par_chunks(CHUNK),
-        mass.par_chunks(CHUNK),
-        motion.par_chunks(CHUNK),
+        pos.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
+        vel.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
+        force.par_chunks(ROWS_PER_TASK),
+        mass.par_chunks(ROWS_PER_TASK),
+        motion.par_chunks(ROWS_PER_TASK),
     )
         .into_par_iter()
         .enumerate()
@@ -80,7 +80,7 @@ pub fn integrate_translation(
                 }
                 p[k].0 += v[k].0 * dt;
                 if bad.is_none() && !(p[k].0.is_finite() && v[k].0.is_finite()) {
-                    bad = Some(c * CHUNK + k);
+                    bad = Some(c * ROWS_PER_TASK + k);
                 }
             }
             bad
@@ -122,10 +122,10 @@ pub fn integrate_rotation(
     let dt = time_step.dt;
     let alpha = damping.0;
     (
-        w.bypass_change_detection().par_chunks_mut(CHUNK),
-        torque.par_chunks(CHUNK),
-        inertia.par_chunks(CHUNK),
-        motion.par_chunks(CHUNK),
+        w.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
+        torque.par_chunks(ROWS_PER_TASK),
+        inertia.par_chunks(ROWS_PER_TASK),
+        motion.par_chunks(ROWS_PER_TASK),
     )
         .into_par_iter()
         .for_each(|(w, t, i, motion)| {

@@ -14,7 +14,7 @@ use super::model::{ContactModel, ContactModels};
 use super::stiffness::PairSize;
 use super::{compression_softening_bond, hooke_history, linear, linear_contact_bond, shear};
 use crate::components::*;
-use crate::parallel::CHUNK;
+use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{ModelFeatures, TimeStep};
 use crate::table::single_chunk;
 
@@ -193,14 +193,14 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 ) {
     (
         (
-            columns.ends.par_chunks(CHUNK),
-            columns.stiffness.par_chunks(CHUNK),
+            columns.ends.par_chunks(ROWS_PER_TASK),
+            columns.stiffness.par_chunks(ROWS_PER_TASK),
         ),
-        columns.state.par_chunks_mut(CHUNK),
-        columns.reading.par_chunks_mut(CHUNK),
-        columns.shear.par_chunks_mut(CHUNK),
-        columns.force.par_chunks_mut(CHUNK),
-        columns.moments.par_chunks_mut(CHUNK),
+        columns.state.par_chunks_mut(ROWS_PER_TASK),
+        columns.reading.par_chunks_mut(ROWS_PER_TASK),
+        columns.shear.par_chunks_mut(ROWS_PER_TASK),
+        columns.force.par_chunks_mut(ROWS_PER_TASK),
+        columns.moments.par_chunks_mut(ROWS_PER_TASK),
     )
         .into_par_iter()
         .for_each(
