@@ -540,6 +540,10 @@ pub struct PaperTiming {
     pub contacts: usize,
     /// Timed loading steps.
     pub steps: u64,
+    /// Runs of those steps from the same restored state; the figures are the fastest run's.
+    pub repeats: u32,
+    /// Neighbour-list rebuilds in the timed steps (a less settled sample rebuilds more often).
+    pub rebuilds: u64,
     /// Loading, ns per ball per step.
     pub ns_per_particle_step: f64,
     /// Loading, ns per force-carrying contact per step.
@@ -552,13 +556,17 @@ pub struct PaperTiming {
 /// sample is packed once with a step cap (`pack_steps`; the full packing to a ratio of 1e-4
 /// is what `run` does and takes far longer), bonded and released for 200 steps; then `steps`
 /// loading steps (top platen at the scenario's speed, CSB with friction and rotation) are
-/// timed at each thread count from the same restored state.
+/// timed at each thread count from the same restored state, at least three times and until
+/// about `ball_steps` ball-steps are timed, and the fastest run is kept: a small sample's run
+/// lasts under a second, and one disturbance of this shared machine would decide its figure.
+/// Every repeat must end in the same state.
 pub fn paper_timings(
     root: &Path,
     scale: f64,
     pack_steps: u64,
     steps: u64,
     threads: &[usize],
+    ball_steps: f64,
 ) -> Result<Vec<PaperTiming>, String> {
     use crate::runner::run_protocol;
     use crate::scenario::{self, build};
@@ -588,6 +596,9 @@ pub fn paper_timings(
     let state = crate::sample::SampleState::from_simulation(&mut sim);
     let mut load = s.clone();
     load.stages.drain(0..load_at);
+    let repeats = ((ball_steps / (sim.ball_count().max(1) as f64 * steps.max(1) as f64)).ceil()
+        as u32)
+        .clamp(3, 1000);
     let mut out = Vec::new();
     for &n in threads {
         let pool = rayon::ThreadPoolBuilder::new()
@@ -595,14 +606,36 @@ pub fn paper_timings(
             .build()
             .map_err(|e| e.to_string())?;
         let timing = pool.install(|| -> Result<PaperTiming, String> {
-            let mut sim = build::simulation(s);
-            crate::sample::restore(&mut sim, &state);
-            let (stages, failure) =
-                run_protocol(&mut sim, &load, "uniaxial.toml", true, |_, _| Ok(()));
-            if let Some(f) = failure {
-                return Err(f.to_string());
+            let mut best: Option<(f64, Simulation)> = None;
+            let mut checksum = None;
+            let mut rebuilds = 0;
+            for _ in 0..repeats {
+                let mut sim = build::simulation(s);
+                crate::sample::restore(&mut sim, &state);
+                let before = rebuild_count(&sim);
+                let (stages, failure) =
+                    run_protocol(&mut sim, &load, "uniaxial.toml", true, |_, _| Ok(()));
+                if let Some(f) = failure {
+                    return Err(f.to_string());
+                }
+                let wall = stages.first().map(|r| r.wall_seconds).unwrap_or(0.0);
+                rebuilds = rebuild_count(&sim) - before;
+                let sum = state_checksum(&mut sim.world);
+                if checksum.is_some_and(|c| c != sum) {
+                    return Err(format!(
+                        "scale {scale}, {n} threads: two runs from the same state ended in \
+                         different states (checksums {:016x} and {sum:016x})",
+                        checksum.unwrap_or_default()
+                    ));
+                }
+                checksum = Some(sum);
+                if best.as_ref().is_none_or(|(w, _)| wall < *w) {
+                    best = Some((wall, sim));
+                }
             }
-            let wall = stages.first().map(|r| r.wall_seconds).unwrap_or(0.0);
+            let Some((wall, mut sim)) = best else {
+                return Err("no timed run".to_string());
+            };
             let balls = sim.ball_count();
             let contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
             Ok(PaperTiming {
@@ -611,14 +644,23 @@ pub fn paper_timings(
                 balls,
                 contacts,
                 steps,
+                repeats,
+                rebuilds,
                 ns_per_particle_step: wall * 1e9 / (steps as f64 * balls.max(1) as f64),
                 ns_per_contact_step: wall * 1e9 / (steps as f64 * contacts.max(1) as f64),
-                checksum: state_checksum(&mut sim.world),
+                checksum: checksum.unwrap_or_default(),
             })
         })?;
         out.push(timing);
     }
     Ok(out)
+}
+
+/// Neighbour-list rebuilds so far (0 before the first).
+fn rebuild_count(sim: &Simulation) -> u64 {
+    sim.world
+        .get_resource::<crate::systems::broadphase::NeighborList>()
+        .map_or(0, |l| l.rebuilds)
 }
 
 /// Prints a paper-scene timing as `prefix_key=value` lines.
@@ -629,6 +671,11 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
         "{prefix}_steps={} (loading, after a capped packing, bonding and 200 release steps)",
         t.steps
     );
+    println!(
+        "{prefix}_repeats={} (runs from the same state; figures of the fastest)",
+        t.repeats
+    );
+    println!("{prefix}_rebuilds={} (in the timed steps)", t.rebuilds);
     println!(
         "{prefix}_ns_per_particle_step={:.2}",
         t.ns_per_particle_step

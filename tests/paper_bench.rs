@@ -1,0 +1,29 @@
+//! The paper bench's timing runs: repeated from one restored state, they must end in the same
+//! state at every repeat and thread count (the bench keeps the fastest run's figures).
+
+use std::path::Path;
+
+#[test]
+fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // a short packing and 20 loading steps: the point is the repeat logic, not the figure
+    let timings = csbdem::bench::paper_timings(root, 3.0, 200, 20, &[1, 2], 0.0)
+        .expect("paper bench at scale 3.0");
+    assert_eq!(timings.len(), 2);
+    for t in &timings {
+        assert_eq!(t.repeats, 3, "at least three runs");
+        assert_eq!(t.steps, 20);
+        assert!(t.balls > 4_000, "{} balls", t.balls);
+        assert!(t.ns_per_particle_step > 0.0 && t.ns_per_particle_step.is_finite());
+    }
+    assert_eq!(timings[0].checksum, timings[1].checksum, "1 and 2 threads");
+    assert_eq!(timings[0].rebuilds, timings[1].rebuilds, "1 and 2 threads");
+    // enough ball-steps asked for: more runs
+    let more = csbdem::bench::paper_timings(root, 3.0, 200, 20, &[1], 4.0e5)
+        .expect("paper bench at scale 3.0");
+    assert_eq!(
+        more[0].repeats as usize,
+        (4.0e5_f64 / (more[0].balls as f64 * 20.0)).ceil() as usize
+    );
+    assert_eq!(more[0].checksum, timings[0].checksum);
+}
