@@ -606,9 +606,10 @@ pub fn paper_timings(
             .build()
             .map_err(|e| e.to_string())?;
         let timing = pool.install(|| -> Result<PaperTiming, String> {
-            let mut best: Option<(f64, Simulation)> = None;
+            let mut best = f64::INFINITY;
             let mut checksum = None;
             let mut rebuilds = 0;
+            let (mut balls, mut contacts) = (0, 0);
             for _ in 0..repeats {
                 let mut sim = build::simulation(s);
                 crate::sample::restore(&mut sim, &state);
@@ -629,15 +630,12 @@ pub fn paper_timings(
                     ));
                 }
                 checksum = Some(sum);
-                if best.as_ref().is_none_or(|(w, _)| wall < *w) {
-                    best = Some((wall, sim));
-                }
+                best = best.min(wall);
+                // the same in every run, as the state is
+                balls = sim.ball_count();
+                contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
             }
-            let Some((wall, mut sim)) = best else {
-                return Err("no timed run".to_string());
-            };
-            let balls = sim.ball_count();
-            let contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
+            let wall = best;
             Ok(PaperTiming {
                 scale,
                 threads: n,

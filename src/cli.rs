@@ -394,13 +394,13 @@ fn bench(
     ExitCode::SUCCESS
 }
 
-/// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
-/// 3.0, 1.5 and 1.0, at each thread count; then how the time per ball-step changes from
-/// scale 3.0 to 1.0 (the issue asks for linear in N: within 20%).
 /// Ball-steps the paper bench times at each scale at least (repeats of the loading steps), so
 /// that the small samples are timed as long as the large one.
 const PAPER_BALL_STEPS: f64 = 5.0e7;
 
+/// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
+/// 3.0, 1.5 and 1.0, at each thread count; then how the time per ball-step changes from
+/// scale 3.0 to 1.0 (the issue asks for linear in N: within 20%).
 fn bench_paper(root: &std::path::Path, threads: &[usize], steps: u64) -> ExitCode {
     let mut per_scale: Vec<(&str, Vec<crate::bench::PaperTiming>)> = Vec::new();
     for (scale, label) in [(3.0, "s30"), (1.5, "s15"), (1.0, "s10")] {
