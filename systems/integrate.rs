@@ -33,6 +33,12 @@ fn damped(f: DVec3, v: DVec3, alpha: f64) -> DVec3 {
     )
 }
 
+/// Whether every component is finite, without the branches of `DVec3::is_finite`.
+#[inline(always)]
+fn all_finite(v: DVec3) -> bool {
+    v.x.is_finite() & v.y.is_finite() & v.z.is_finite()
+}
+
 /// Moves the balls (set `Integrate`); a non-finite result stops the run with a diagnosis.
 #[allow(clippy::type_complexity)]
 pub fn integrate_translation(
@@ -72,18 +78,22 @@ pub fn integrate_translation(
         .into_par_iter()
         .enumerate()
         .map(|(c, (p, v, f, m, motion))| {
-            let mut bad = None;
+            // no branch per ball for the check: all finite is the rule, the search the exception
+            let mut finite = true;
             for k in 0..p.len() {
                 if motion[k] == BallMotion::Free {
                     let total = f[k].0 + m[k].0 * g;
                     v[k].0 += damped(total, v[k].0, alpha) * (dt / m[k].0);
                 }
                 p[k].0 += v[k].0 * dt;
-                if bad.is_none() && !(p[k].0.is_finite() && v[k].0.is_finite()) {
-                    bad = Some(c * ROWS_PER_TASK + k);
-                }
+                finite &= all_finite(p[k].0) & all_finite(v[k].0);
             }
-            bad
+            if finite {
+                return None;
+            }
+            (0..p.len())
+                .find(|&k| !(all_finite(p[k].0) & all_finite(v[k].0)))
+                .map(|k| c * ROWS_PER_TASK + k)
         })
         .reduce(
             || None,

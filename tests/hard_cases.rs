@@ -434,3 +434,39 @@ fn the_watchdog_stops_energy_growth_without_work_input() {
     );
     assert!(err.suggestion.contains("time step"), "{err}");
 }
+
+#[test]
+fn a_non_finite_ball_stops_the_run_naming_the_first_one() {
+    // 1,500 balls far apart (three integration tasks), three of them with an infinite
+    // velocity, two in one task: the run stops at once and names the first in row order
+    let mut s = sim(
+        models(linear(1e4, 2.0, 0.0), linear(1e4, 2.0, 0.0)),
+        TimeStepRule::Fixed(1e-7),
+        false,
+        1e-4,
+    );
+    s.spawn_balls(
+        (0..1500).map(|i| ball(DVec3::new(i as f64 * 3e-3, 0.0, 0.0), 1e-3, DVec3::ZERO)),
+    );
+    s.step().expect("a quiet first step");
+    let ids: Vec<u32> = {
+        let mut q = s.world.query::<(&BallId, &mut Velocity)>();
+        let mut ids = Vec::new();
+        for (row, (id, mut v)) in q.iter_mut(&mut s.world).enumerate() {
+            if [600, 900, 1100].contains(&row) {
+                v.0 = DVec3::new(f64::INFINITY, 0.0, 0.0);
+                ids.push(id.0);
+            }
+        }
+        ids
+    };
+    assert_eq!(ids.len(), 3);
+    let err = s.step().expect_err("a non-finite velocity stops the run");
+    assert!(err.message.contains("non-finite"), "{err}");
+    assert!(
+        err.message.contains(&format!("ball {} ", ids[0])),
+        "names ball {} (row 600): {err}",
+        ids[0]
+    );
+    assert!(err.suggestion.contains("time step"), "{err}");
+}
