@@ -77,17 +77,15 @@ pub fn accumulate_forces(
                 let mut f = DVec3::ZERO;
                 let mut t = DVec3::ZERO;
                 for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
+                    // no branch on the side: a ball's list switches side once, at an
+                    // unpredictable place; f + (-1 x) is f - x to the bit
                     let row = (entry >> 1) as usize;
-                    if entry & 1 == 0 {
-                        f -= cforce[row].0;
-                        if rotation {
-                            t += cmoment[row].on_a;
-                        }
-                    } else {
-                        f += cforce[row].0;
-                        if rotation {
-                            t += cmoment[row].on_b;
-                        }
+                    let b_side = entry & 1 == 1;
+                    let sign = if b_side { 1.0 } else { -1.0 };
+                    f += sign * cforce[row].0;
+                    if rotation {
+                        let m = &cmoment[row];
+                        t += if b_side { m.on_b } else { m.on_a };
                     }
                 }
                 fchunk[k].0 += f;
