@@ -76,6 +76,37 @@ pub fn accumulate_forces(
                 let i = base + k;
                 let mut f = DVec3::ZERO;
                 let mut t = DVec3::ZERO;
+                if let Some(&own) = adj.own_first.get(i) {
+                    // the same order as the list: body-2 entries, then the ball's own rows,
+                    // read as one run of the table
+                    let (start, own, end) = (
+                        adj.offsets[i] as usize,
+                        own as usize,
+                        adj.offsets[i + 1] as usize,
+                    );
+                    for &entry in &adj.entries[start..own] {
+                        let row = (entry >> 1) as usize;
+                        f += cforce[row].0;
+                        if rotation {
+                            t += cmoment[row].on_b;
+                        }
+                    }
+                    if own < end {
+                        let first = (adj.entries[own] >> 1) as usize;
+                        let rows = first..first + (end - own);
+                        for (cf, cm) in cforce[rows.clone()].iter().zip(&cmoment[rows]) {
+                            f -= cf.0;
+                            if rotation {
+                                t += cm.on_a;
+                            }
+                        }
+                    }
+                    fchunk[k].0 += f;
+                    if rotation {
+                        tchunk[k].0 += t;
+                    }
+                    continue;
+                }
                 for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
                     // no branch on the side: a ball's list switches side once, at an
                     // unpredictable place; f + (-1 x) is f - x to the bit

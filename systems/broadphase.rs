@@ -51,6 +51,10 @@ pub struct ContactAdjacency {
     pub offsets: Vec<u32>,
     /// `contact row << 1 | side` (side 0: the ball is body 1, 1: body 2).
     pub entries: Vec<u32>,
+    /// Where a ball's body-1 entries begin in `entries`, when the table is in `(a, b)` order
+    /// with `a < b`: a ball's list is then its body-2 entries followed by its own rows, one
+    /// contiguous run of the table, which accumulation reads straight. Empty otherwise.
+    pub own_first: Vec<u32>,
     /// For each wall id, the rows of its contacts.
     pub wall_contacts: Vec<Vec<u32>>,
 }
@@ -561,9 +565,23 @@ pub fn build_adjacency(
             fill[e.b as usize] += 1;
         }
     }
+    // in (a, b) order with a < b, a ball's body-2 rows (from lower balls) come before its
+    // own, and its own rows are consecutive
+    let ordered =
+        ends.windows(2).all(|w| w[0].a <= w[1].a) && ends.iter().all(|e| e.is_wall() || e.a < e.b);
+    let own_first = if ordered {
+        let mut own = vec![0u32; n];
+        for e in ends {
+            own[e.a as usize] += 1;
+        }
+        (0..n).map(|i| offsets[i + 1] - own[i]).collect()
+    } else {
+        Vec::new()
+    };
     ContactAdjacency {
         offsets,
         entries,
+        own_first,
         wall_contacts,
     }
 }
@@ -607,4 +625,29 @@ fn critical_time_step(
         }
     }
     best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pair(a: u32, b: u32) -> ContactEnds {
+        ContactEnds { a, b }
+    }
+
+    #[test]
+    fn own_rows_are_marked_only_for_a_table_in_ab_order() {
+        // ball 1: body 2 of row 0, body 1 of rows 1 and 2 (a wall contact last)
+        let ends = [pair(0, 1), pair(1, 2), pair(1, WALL_BIT | 3), pair(2, 3)];
+        let adj = build_adjacency(4, &ends, &[]);
+        assert_eq!(adj.offsets, [0, 1, 4, 6, 7]);
+        assert_eq!(adj.entries, [0, 1, 2, 4, 3, 6, 7]);
+        // where each ball's own rows begin in its list
+        assert_eq!(adj.own_first, [0, 2, 5, 7]);
+        // rows out of order, or a pair with a > b: no shortcut
+        let shuffled = [pair(1, 2), pair(0, 1)];
+        assert!(build_adjacency(3, &shuffled, &[]).own_first.is_empty());
+        let reversed = [pair(1, 0)];
+        assert!(build_adjacency(2, &reversed, &[]).own_first.is_empty());
+    }
 }

@@ -84,3 +84,49 @@ fn system_breakdown_reports_every_hot_system() {
     let sum: f64 = systems[..3].iter().map(|s| s.1).sum();
     assert!((core - sum).abs() <= 1e-12 * core, "{core} against {sum}");
 }
+
+/// Accumulation reads a ball's own contacts as one run of the table when the table is in
+/// `(a, b)` order (it is, after every rebuild); the ball forces and torques are the same
+/// bits as walking the ball's contact list entry by entry, which it falls back to otherwise.
+#[test]
+fn accumulation_over_own_rows_gives_the_bits_of_the_list_walk() {
+    use bevy_ecs::prelude::*;
+    use csbdem::components::{Ball, Force, Torque};
+    use csbdem::systems::accumulate::{accumulate_forces, reset_forces};
+    use csbdem::systems::broadphase::ContactAdjacency;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sim = bench::peer_scene(root).expect("the peer scene");
+    bench::run_peer(&mut sim, 5, 20).expect("the run");
+    let mut accumulate = Schedule::default();
+    accumulate.add_systems((reset_forces, accumulate_forces).chain());
+    let mut forces = |sim: &mut csbdem::Simulation| -> Vec<[u64; 6]> {
+        accumulate.run(&mut sim.world);
+        let mut q = sim.world.query_filtered::<(&Force, &Torque), With<Ball>>();
+        q.iter(&sim.world)
+            .map(|(f, t)| [f.0.x, f.0.y, f.0.z, t.0.x, t.0.y, t.0.z].map(f64::to_bits))
+            .collect()
+    };
+    assert!(
+        !sim.world
+            .resource::<ContactAdjacency>()
+            .own_first
+            .is_empty(),
+        "the rebuilt table is in (a, b) order"
+    );
+    let own_rows = forces(&mut sim);
+    sim.world
+        .resource_mut::<ContactAdjacency>()
+        .own_first
+        .clear();
+    let list_walk = forces(&mut sim);
+    assert_eq!(own_rows.len(), 33_000);
+    assert!(
+        own_rows.iter().any(|f| f[..3] != [0; 3]),
+        "forces are not all zero"
+    );
+    assert!(
+        own_rows.iter().any(|f| f[3..] != [0; 3]),
+        "torques are not all zero"
+    );
+    assert!(own_rows == list_walk, "the two walks differ");
+}
