@@ -134,10 +134,11 @@ fn count_contacts(sim: &mut Simulation) -> (usize, usize) {
     (touching, sim.contact_count())
 }
 
+/// Neighbour-list rebuilds so far (0 before the broad phase exists).
 fn rebuilds(sim: &Simulation) -> u64 {
     sim.world
-        .resource::<crate::systems::broadphase::NeighborList>()
-        .rebuilds
+        .get_resource::<crate::systems::broadphase::NeighborList>()
+        .map_or(0, |l| l.rebuilds)
 }
 
 /// Times `steps` steps after `warmup`, then each hot system alone.
@@ -608,34 +609,36 @@ pub fn paper_timings(
         let timing = pool.install(|| -> Result<PaperTiming, String> {
             let mut best = f64::INFINITY;
             let mut checksum = None;
-            let mut rebuilds = 0;
-            let (mut balls, mut contacts) = (0, 0);
+            let (mut balls, mut contacts, mut rebuilt) = (0, 0, 0);
             for _ in 0..repeats {
                 let mut sim = build::simulation(s);
                 crate::sample::restore(&mut sim, &state);
-                let before = rebuild_count(&sim);
+                let before = rebuilds(&sim);
                 let (stages, failure) =
                     run_protocol(&mut sim, &load, "uniaxial.toml", true, |_, _| Ok(()));
                 if let Some(f) = failure {
                     return Err(f.to_string());
                 }
-                let wall = stages.first().map(|r| r.wall_seconds).unwrap_or(0.0);
-                rebuilds = rebuild_count(&sim) - before;
+                best = best.min(stages.first().map(|r| r.wall_seconds).unwrap_or(0.0));
                 let sum = state_checksum(&mut sim.world);
-                if checksum.is_some_and(|c| c != sum) {
-                    return Err(format!(
-                        "scale {scale}, {n} threads: two runs from the same state ended in \
-                         different states (checksums {:016x} and {sum:016x})",
-                        checksum.unwrap_or_default()
-                    ));
+                match checksum {
+                    // every run ends in the state of the first, so its counts stand for all
+                    None => {
+                        checksum = Some(sum);
+                        rebuilt = rebuilds(&sim) - before;
+                        balls = sim.ball_count();
+                        contacts =
+                            crate::systems::statistics::measure(&mut sim.world).active_contacts;
+                    }
+                    Some(first) if first != sum => {
+                        return Err(format!(
+                            "scale {scale}, {n} threads: two runs from the same state ended in \
+                             different states (checksums {first:016x} and {sum:016x})"
+                        ));
+                    }
+                    Some(_) => {}
                 }
-                checksum = Some(sum);
-                best = best.min(wall);
-                // the same in every run, as the state is
-                balls = sim.ball_count();
-                contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
             }
-            let wall = best;
             Ok(PaperTiming {
                 scale,
                 threads: n,
@@ -643,22 +646,15 @@ pub fn paper_timings(
                 contacts,
                 steps,
                 repeats,
-                rebuilds,
-                ns_per_particle_step: wall * 1e9 / (steps as f64 * balls.max(1) as f64),
-                ns_per_contact_step: wall * 1e9 / (steps as f64 * contacts.max(1) as f64),
+                rebuilds: rebuilt,
+                ns_per_particle_step: best * 1e9 / (steps as f64 * balls.max(1) as f64),
+                ns_per_contact_step: best * 1e9 / (steps as f64 * contacts.max(1) as f64),
                 checksum: checksum.unwrap_or_default(),
             })
         })?;
         out.push(timing);
     }
     Ok(out)
-}
-
-/// Neighbour-list rebuilds so far (0 before the first).
-fn rebuild_count(sim: &Simulation) -> u64 {
-    sim.world
-        .get_resource::<crate::systems::broadphase::NeighborList>()
-        .map_or(0, |l| l.rebuilds)
 }
 
 /// Prints a paper-scene timing as `prefix_key=value` lines.

@@ -76,14 +76,12 @@ pub fn accumulate_forces(
                 let i = base + k;
                 let mut f = DVec3::ZERO;
                 let mut t = DVec3::ZERO;
+                let (start, end) = (adj.offsets[i] as usize, adj.offsets[i + 1] as usize);
                 if let Some(&own) = adj.own_first.get(i) {
-                    // the same order as the list: body-2 entries, then the ball's own rows,
-                    // read as one run of the table
-                    let (start, own, end) = (
-                        adj.offsets[i] as usize,
-                        own as usize,
-                        adj.offsets[i + 1] as usize,
-                    );
+                    // a table in (a, b) order: the list is the body-2 entries, then the
+                    // ball's own rows, read here as one run of the table; the list's order,
+                    // so the same sums
+                    let own = own as usize;
                     for &entry in &adj.entries[start..own] {
                         let row = (entry >> 1) as usize;
                         f += cforce[row].0;
@@ -101,22 +99,20 @@ pub fn accumulate_forces(
                             }
                         }
                     }
-                    fchunk[k].0 += f;
-                    if rotation {
-                        tchunk[k].0 += t;
-                    }
-                    continue;
-                }
-                for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
-                    // no branch on the side: a ball's list switches side once, at an
-                    // unpredictable place; f + (-1 x) is f - x to the bit
-                    let row = (entry >> 1) as usize;
-                    let b_side = entry & 1 == 1;
-                    let sign = if b_side { 1.0 } else { -1.0 };
-                    f += sign * cforce[row].0;
-                    if rotation {
-                        let m = &cmoment[row];
-                        t += if b_side { m.on_b } else { m.on_a };
+                } else {
+                    for &entry in &adj.entries[start..end] {
+                        let row = (entry >> 1) as usize;
+                        if entry & 1 == 0 {
+                            f -= cforce[row].0;
+                            if rotation {
+                                t += cmoment[row].on_a;
+                            }
+                        } else {
+                            f += cforce[row].0;
+                            if rotation {
+                                t += cmoment[row].on_b;
+                            }
+                        }
                     }
                 }
                 fchunk[k].0 += f;

@@ -33,10 +33,16 @@ fn damped(f: DVec3, v: DVec3, alpha: f64) -> DVec3 {
     )
 }
 
-/// Whether every component is finite, without the branches of `DVec3::is_finite`.
+/// Whether a ball's position and velocity are finite, without the six branches of
+/// `DVec3::is_finite`'s short-circuits.
 #[inline(always)]
-fn all_finite(v: DVec3) -> bool {
-    v.x.is_finite() & v.y.is_finite() & v.z.is_finite()
+fn all_finite(p: DVec3, v: DVec3) -> bool {
+    p.x.is_finite()
+        & p.y.is_finite()
+        & p.z.is_finite()
+        & v.x.is_finite()
+        & v.y.is_finite()
+        & v.z.is_finite()
 }
 
 /// Moves the balls (set `Integrate`); a non-finite result stops the run with a diagnosis.
@@ -86,13 +92,13 @@ pub fn integrate_translation(
                     v[k].0 += damped(total, v[k].0, alpha) * (dt / m[k].0);
                 }
                 p[k].0 += v[k].0 * dt;
-                finite &= all_finite(p[k].0) & all_finite(v[k].0);
+                finite &= all_finite(p[k].0, v[k].0);
             }
             if finite {
                 return None;
             }
             (0..p.len())
-                .find(|&k| !(all_finite(p[k].0) & all_finite(v[k].0)))
+                .find(|&k| !all_finite(p[k].0, v[k].0))
                 .map(|k| c * ROWS_PER_TASK + k)
         })
         .reduce(
