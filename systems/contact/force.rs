@@ -169,6 +169,15 @@ pub fn run_kernel(
     dt: f64,
     columns: ContactColumns,
 ) {
+    if let (ContactModel::HookeHistory(bb), ContactModel::HookeHistory(bw)) =
+        (&models.ball_ball, &models.ball_wall)
+    {
+        match features.rotation {
+            false => hooke_kernel::<false>(balls, walls, (bb, bw), dt, columns),
+            true => hooke_kernel::<true>(balls, walls, (bb, bw), dt, columns),
+        }
+        return;
+    }
     let viscous = models.viscous.is_some();
     // the Hooke-history law reads velocities and keeps a history whatever the features say
     let shear = features.shear || models.has_hooke_history();
@@ -191,6 +200,75 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     dt: f64,
     columns: ContactColumns,
 ) {
+    for_each_contact(columns, |ends, stiffness, out| {
+        contact::<SHEAR, ROTATION, VISCOUS>(balls, walls, models, dt, ends, stiffness, out)
+    });
+}
+
+/// The kernel of a scene whose two groups both use the Hooke-history law (the peer scene):
+/// no dispatch on the model per contact, and none of the general path's kinematics that this
+/// law does not read (it takes its own lever arms). Same operations in the same order as
+/// [`hooke_history_contact`] on the general path, so the same bits.
+fn hooke_kernel<const ROTATION: bool>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    (ball_ball, ball_wall): (
+        &hooke_history::HookeHistoryParams,
+        &hooke_history::HookeHistoryParams,
+    ),
+    dt: f64,
+    columns: ContactColumns,
+) {
+    for_each_contact(columns, |ends, _, mut out| {
+        let a = ends.a as usize;
+        let xa = balls.position[a].0;
+        let ra = balls.radius[a].0;
+        let va = balls.velocity[a].0;
+        let wa = if ROTATION {
+            balls.angular_velocity[a].0
+        } else {
+            DVec3::ZERO
+        };
+        let (kin, p, body2) = if ends.is_wall() {
+            let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
+                out.clear::<true, ROTATION>(f64::NEG_INFINITY);
+                return;
+            };
+            (
+                geometry::ball_wall::<false>(xa, ra, va, wa, &wall.plane, wall.velocity),
+                ball_wall,
+                (wall.velocity, DVec3::ZERO, 0.0),
+            )
+        } else {
+            let b = ends.b as usize;
+            let rb = balls.radius[b].0;
+            let vb = balls.velocity[b].0;
+            let wb = if ROTATION {
+                balls.angular_velocity[b].0
+            } else {
+                DVec3::ZERO
+            };
+            (
+                geometry::ball_ball::<false>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
+                ball_ball,
+                (vb, wb, rb),
+            )
+        };
+        if kin.overlap < 0.0 {
+            out.clear::<true, ROTATION>(kin.overlap);
+            return;
+        }
+        hooke_history_contact::<ROTATION>(p, balls, ends, dt, &kin, (va, wa, ra), body2, &mut out);
+    });
+}
+
+/// Runs `contact` on every row of the table, in tasks of [`ROWS_PER_TASK`] rows; each row
+/// writes only its own outputs, so the task size cannot change a result.
+#[inline(always)]
+fn for_each_contact(
+    columns: ContactColumns,
+    contact: impl Fn(ContactEnds, ContactStiffness, ContactOutputs) + Sync,
+) {
     (
         (
             columns.ends.par_chunks(ROWS_PER_TASK),
@@ -206,11 +284,7 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
         .for_each(
             |((ends, stiffness), state, reading, shear, force, moments)| {
                 for i in 0..ends.len() {
-                    contact::<SHEAR, ROTATION, VISCOUS>(
-                        balls,
-                        walls,
-                        models,
-                        dt,
+                    contact(
                         ends[i],
                         stiffness[i],
                         ContactOutputs {
@@ -461,5 +535,203 @@ fn hooke_history_contact<const ROTATION: bool>(
         let t = n.cross(f.tangential);
         out.moments.on_a = -ra * t;
         out.moments.on_b = -rb * t;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::model::ViscousDamping;
+    use super::*;
+    use crate::rng::SimRng;
+
+    /// Balls on a jittered line with random velocities and spins, so neighbours overlap,
+    /// touch or separate; the law's parameters make some contacts slide.
+    struct Scene {
+        position: Vec<Position>,
+        velocity: Vec<Velocity>,
+        angular_velocity: Vec<AngularVelocity>,
+        radius: Vec<Radius>,
+        mass: Vec<Mass>,
+        ends: Vec<ContactEnds>,
+        stiffness: Vec<ContactStiffness>,
+        shear: Vec<ShearForce>,
+    }
+
+    fn scene() -> Scene {
+        let mut rng = SimRng::seeded(7);
+        let n = 64;
+        let v3 = |rng: &mut SimRng, s: f64| {
+            DVec3::new(rng.range(-s, s), rng.range(-s, s), rng.range(-s, s))
+        };
+        let mut s = Scene {
+            position: Vec::new(),
+            velocity: Vec::new(),
+            angular_velocity: Vec::new(),
+            radius: Vec::new(),
+            mass: Vec::new(),
+            ends: Vec::new(),
+            stiffness: Vec::new(),
+            shear: Vec::new(),
+        };
+        for i in 0..n {
+            let jitter = v3(&mut rng, 2e-5);
+            s.position.push(Position(
+                DVec3::new(1.9e-4 * i as f64, 0.0, 1.1e-4) + jitter,
+            ));
+            s.velocity.push(Velocity(v3(&mut rng, 0.3)));
+            s.angular_velocity.push(AngularVelocity(v3(&mut rng, 3e3)));
+            s.radius.push(Radius(rng.range(0.9e-4, 1.1e-4)));
+            s.mass.push(Mass(rng.range(1e-9, 2e-9)));
+        }
+        for a in 0..n as u32 {
+            for b in [a + 1, a + 2] {
+                if b < n as u32 {
+                    s.ends.push(ContactEnds { a, b });
+                }
+            }
+            // wall 1 is the floor at z = 0; wall 0 has no snapshot
+            s.ends.push(ContactEnds { a, b: WALL_BIT | 1 });
+            if a % 16 == 0 {
+                s.ends.push(ContactEnds { a, b: WALL_BIT });
+            }
+        }
+        for _ in &s.ends {
+            s.stiffness.push(ContactStiffness { kn: 1e4, ks: 7e3 });
+            // some rows with history, some without
+            let history = if rng.uniform() < 0.7 {
+                v3(&mut rng, 1e-1)
+            } else {
+                DVec3::ZERO
+            };
+            s.shear.push(ShearForce(history));
+        }
+        s
+    }
+
+    type Outputs = (
+        Vec<ContactState>,
+        Vec<ContactReading>,
+        Vec<ShearForce>,
+        Vec<ContactForce>,
+        Vec<ContactMoments>,
+    );
+
+    fn run(s: &Scene, rotation: bool, general: bool, viscous: bool) -> Outputs {
+        let law = hooke_history::HookeHistoryParams {
+            kn: 1e4,
+            kt: 7e3,
+            gamma_n: 5e4,
+            gamma_t: 2.5e4,
+            friction: 0.3,
+        };
+        let models = ContactModels {
+            ball_ball: ContactModel::HookeHistory(law),
+            ball_wall: ContactModel::HookeHistory(hooke_history::HookeHistoryParams {
+                friction: 0.6,
+                ..law
+            }),
+            viscous: viscous.then_some(ViscousDamping {
+                normal_ratio: 0.2,
+                shear_ratio: 0.1,
+            }),
+        };
+        let balls = BallColumns {
+            position: &s.position,
+            velocity: &s.velocity,
+            angular_velocity: &s.angular_velocity,
+            radius: &s.radius,
+            mass: &s.mass,
+        };
+        let walls = [
+            None,
+            Some(WallSnapshot {
+                plane: WallPlane {
+                    point: DVec3::ZERO,
+                    normal: DVec3::Z,
+                },
+                velocity: DVec3::new(0.1, 0.0, 0.2),
+            }),
+        ];
+        let rows = s.ends.len();
+        let mut out: Outputs = (
+            vec![ContactState::default(); rows],
+            vec![ContactReading::default(); rows],
+            s.shear.clone(),
+            vec![ContactForce::default(); rows],
+            vec![ContactMoments::default(); rows],
+        );
+        // two steps, so the second reads the history the first wrote
+        for _ in 0..2 {
+            let columns = ContactColumns {
+                ends: &s.ends,
+                stiffness: &s.stiffness,
+                state: &mut out.0,
+                reading: &mut out.1,
+                shear: &mut out.2,
+                force: &mut out.3,
+                moments: &mut out.4,
+            };
+            let dt = 1e-7;
+            match (general, rotation, viscous) {
+                (false, _, _) => run_kernel(
+                    &balls,
+                    &walls,
+                    &models,
+                    ModelFeatures {
+                        rotation,
+                        ..ModelFeatures::default()
+                    },
+                    dt,
+                    columns,
+                ),
+                (true, false, false) => {
+                    kernel::<true, false, false>(&balls, &walls, &models, dt, columns)
+                }
+                (true, false, true) => {
+                    kernel::<true, false, true>(&balls, &walls, &models, dt, columns)
+                }
+                (true, true, false) => {
+                    kernel::<true, true, false>(&balls, &walls, &models, dt, columns)
+                }
+                (true, true, true) => {
+                    kernel::<true, true, true>(&balls, &walls, &models, dt, columns)
+                }
+            }
+        }
+        out
+    }
+
+    fn bits(o: &Outputs) -> Vec<u64> {
+        let mut b = Vec::new();
+        for i in 0..o.0.len() {
+            b.push(u64::from(o.0[i].flags));
+            b.extend([o.1[i].normal_force, o.1[i].overlap].map(f64::to_bits));
+            for v in [o.2[i].0, o.3[i].0, o.4[i].on_a, o.4[i].on_b] {
+                b.extend(v.to_array().map(f64::to_bits));
+            }
+        }
+        b
+    }
+
+    /// The Hooke-history kernel gives the bits of the general kernel's Hooke-history path,
+    /// with and without rotation (viscous damping is not part of this law on either path).
+    #[test]
+    fn hooke_kernel_gives_the_bits_of_the_general_path() {
+        let s = scene();
+        for rotation in [false, true] {
+            let fast = run(&s, rotation, false, false);
+            let touching = fast.1.iter().filter(|r| r.overlap >= 0.0).count();
+            let sliding = fast.0.iter().filter(|c| c.has(flags::SLIDING)).count();
+            assert!(touching > 20 && touching < fast.1.len() - 20, "{touching}");
+            assert!(sliding > 5 && sliding < touching, "{sliding} of {touching}");
+            assert!(fast.4.iter().any(|m| m.on_a != DVec3::ZERO) == rotation);
+            for viscous in [false, true] {
+                let general = run(&s, rotation, true, viscous);
+                assert!(
+                    bits(&fast) == bits(&general),
+                    "rotation {rotation}, viscous {viscous}"
+                );
+            }
+        }
     }
 }
