@@ -4,8 +4,9 @@
 //! The contact table holds every listed pair, sorted by `(a, b)` ball rows. At a rebuild the
 //! new pair list is merged with the old table so that contacts keep their history (shear
 //! force, CSB plastic overlap, bond); a bonded contact is kept even beyond the skin. Contact
-//! entities are a pool of rows: the table is rewritten in sorted order, grown with one
-//! batch spawn or shrunk from its end, never reshuffled, so memory order stays spatial.
+//! entities are a pool of rows: the table is rewritten in place in sorted order (old rows
+//! move within the columns, no copy of the table is made), grown with one batch spawn or
+//! shrunk from its end, never reshuffled, so memory order stays spatial.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -176,76 +177,39 @@ pub fn rebuild_contacts(world: &mut World) {
 
     let pairs = find_pairs(&balls.position, &balls.radius, &walls, skin);
 
-    // old table, in row order
-    let mut q = world.query_filtered::<(
-        &ContactEnds,
-        &ContactStiffness,
-        &ContactState,
-        &ContactReading,
-        &ShearForce,
-    ), With<Contact>>();
-    let old: ContactRows = match q
-        .contiguous_iter(world)
-        .ok()
-        .and_then(|c| single_chunk(c, "contacts"))
-    {
-        Some((e, k, s, r, f)) => ContactRows {
-            ends: e.to_vec(),
-            stiffness: k.to_vec(),
-            state: s.to_vec(),
-            reading: r.to_vec(),
-            shear: f.to_vec(),
-        },
-        None => ContactRows::default(),
-    };
     let wall_exists = |id: u32| walls.iter().any(|w| w.0 == id);
-
-    // merge: new pairs take old state where the pair existed; old bonded pairs are kept
-    let mut rows = ContactRows::with_capacity(pairs.len());
-    let (mut i, mut j) = (0, 0);
-    let n_balls = balls.position.len();
-    while i < pairs.len() || j < old.ends.len() {
-        let take_old_only = j < old.ends.len() && (i >= pairs.len() || old.ends[j] < pairs[i]);
-        if take_old_only {
-            let e = old.ends[j];
-            let keep = old.state[j].has(flags::BONDED)
-                && (!e.is_wall() || wall_exists(e.wall()))
-                && (e.a as usize) < n_balls
-                && (e.is_wall() || (e.b as usize) < n_balls);
-            if keep {
-                rows.push_from(&old, j);
-            }
-            j += 1;
-        } else if j < old.ends.len() && old.ends[j] == pairs[i] {
-            rows.push_from(&old, j);
-            i += 1;
-            j += 1;
-        } else {
-            let e = pairs[i];
-            rows.ends.push(e);
-            rows.stiffness
-                .push(new_contact_stiffness(&models, &balls, e));
-            rows.state.push(ContactState::default());
-            rows.reading.push(ContactReading {
-                normal_force: 0.0,
-                overlap: f64::NEG_INFINITY,
-            });
-            rows.shear.push(ShearForce::default());
-            i += 1;
-        }
-    }
-    let ends = &rows.ends;
-
-    write_contact_table(world, &rows);
-
-    // adjacency
     let n = balls.position.len();
-    let adjacency = build_adjacency(n, ends, &walls);
+    // new pairs take the old row where the pair existed; old bonded rows are kept
+    let plan = {
+        let mut q = world.query_filtered::<(&ContactEnds, &ContactState), With<Contact>>();
+        let (ends, state) = q
+            .contiguous_iter(world)
+            .ok()
+            .and_then(|c| single_chunk(c, "contacts"))
+            .unwrap_or((&[], &[]));
+        merge_plan(&pairs, ends, state, n, wall_exists)
+    };
+    let new_row = |e: ContactEnds| NewRow {
+        ends: e,
+        stiffness: new_contact_stiffness(&models, &balls, e),
+    };
+    write_merged_table(world, &plan, &pairs, new_row);
+
+    let (adjacency, critical) = {
+        let mut q = world.query_filtered::<(&ContactEnds, &ContactStiffness), With<Contact>>();
+        let (ends, stiffness) = q
+            .contiguous_iter(world)
+            .ok()
+            .and_then(|c| single_chunk(c, "contacts"))
+            .unwrap_or((&[], &[]));
+        let adjacency = build_adjacency(n, ends, &walls);
+        let rotation = world.resource::<crate::resources::ModelFeatures>().rotation;
+        let critical = critical_time_step(&balls, &adjacency, stiffness, &models, rotation);
+        (adjacency, critical)
+    };
 
     // time step
     let clock = *world.resource::<SimClock>();
-    let rotation = world.resource::<crate::resources::ModelFeatures>().rotation;
-    let critical = critical_time_step(&balls, &adjacency, &rows.stiffness, &models, rotation);
     let mut ts = *world.resource::<TimeStep>();
     ts.critical = critical;
     match ts.rule {
@@ -284,39 +248,88 @@ pub fn rebuild_contacts(world: &mut World) {
     list.rebuilds += 1;
 }
 
-/// The columns of the contact table, one vector each, in row order.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct ContactRows {
-    /// Ends.
-    pub ends: Vec<ContactEnds>,
-    /// Stiffnesses.
-    pub stiffness: Vec<ContactStiffness>,
-    /// Law history.
-    pub state: Vec<ContactState>,
-    /// Last readings.
-    pub reading: Vec<ContactReading>,
-    /// Shear history.
-    pub shear: Vec<ShearForce>,
+/// Where a run of the merged table comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RowSource {
+    /// Rows `from..from + len` of the old table, history and all.
+    Old {
+        /// First old row.
+        from: usize,
+        /// Rows in the run.
+        len: usize,
+    },
+    /// New pairs `from..from + len` of the pair list, without history.
+    New {
+        /// First new pair.
+        from: usize,
+        /// Pairs in the run.
+        len: usize,
+    },
 }
 
-impl ContactRows {
-    fn with_capacity(n: usize) -> Self {
-        Self {
-            ends: Vec::with_capacity(n),
-            stiffness: Vec::with_capacity(n),
-            state: Vec::with_capacity(n),
-            reading: Vec::with_capacity(n),
-            shear: Vec::with_capacity(n),
+impl RowSource {
+    fn len(&self) -> usize {
+        match *self {
+            RowSource::Old { len, .. } | RowSource::New { len, .. } => len,
         }
     }
+}
 
-    fn push_from(&mut self, other: &ContactRows, j: usize) {
-        self.ends.push(other.ends[j]);
-        self.stiffness.push(other.stiffness[j]);
-        self.state.push(other.state[j]);
-        self.reading.push(other.reading[j]);
-        self.shear.push(other.shear[j]);
+/// The merged table as runs, in row order: each pair of `pairs` (sorted) takes its old row
+/// if the old table (`old_ends`, sorted, with its `old_state`) has it; an old row whose pair
+/// left the list is kept if bonded and both bodies still exist.
+pub fn merge_plan(
+    pairs: &[ContactEnds],
+    old_ends: &[ContactEnds],
+    old_state: &[ContactState],
+    n_balls: usize,
+    wall_exists: impl Fn(u32) -> bool,
+) -> Vec<RowSource> {
+    let mut plan: Vec<RowSource> = Vec::new();
+    let mut push = |source: RowSource| match (plan.last_mut(), source) {
+        (Some(RowSource::Old { from, len }), RowSource::Old { from: f, len: l })
+            if *from + *len == f =>
+        {
+            *len += l
+        }
+        (Some(RowSource::New { from, len }), RowSource::New { from: f, len: l })
+            if *from + *len == f =>
+        {
+            *len += l
+        }
+        _ => plan.push(source),
+    };
+    let (mut i, mut j) = (0, 0);
+    while i < pairs.len() || j < old_ends.len() {
+        let take_old_only = j < old_ends.len() && (i >= pairs.len() || old_ends[j] < pairs[i]);
+        if take_old_only {
+            let e = old_ends[j];
+            let keep = old_state[j].has(flags::BONDED)
+                && (!e.is_wall() || wall_exists(e.wall()))
+                && (e.a as usize) < n_balls
+                && (e.is_wall() || (e.b as usize) < n_balls);
+            if keep {
+                push(RowSource::Old { from: j, len: 1 });
+            }
+            j += 1;
+        } else if j < old_ends.len() && old_ends[j] == pairs[i] {
+            push(RowSource::Old { from: j, len: 1 });
+            i += 1;
+            j += 1;
+        } else {
+            push(RowSource::New { from: i, len: 1 });
+            i += 1;
+        }
     }
+    plan
+}
+
+/// What a new contact row needs besides its defaults.
+pub struct NewRow {
+    /// Ends.
+    pub ends: ContactEnds,
+    /// Stiffness from its group's model.
+    pub stiffness: ContactStiffness,
 }
 
 /// The stiffness of a contact made now, from its group's model.
@@ -484,22 +497,29 @@ impl CellGrid {
     }
 }
 
-/// Rewrites the contact table in the given order, growing or shrinking the entity pool.
-pub fn write_contact_table(world: &mut World, rows: &ContactRows) {
+/// Rewrites the contact table in place as `plan` says: old runs move within the table's
+/// columns, new pairs get default history and the stiffness `new_row` gives, and the entity
+/// pool grows by one batch spawn or shrinks from its end. Outputs (force, moments) start at
+/// zero.
+///
+/// No run is copied out and back: the plan's runs are in the same order in the old table
+/// and the new one, so a run that moves toward the start cannot overwrite a source not yet
+/// read when the runs are moved first to last, and one that moves toward the end cannot
+/// when they are moved last to first. New rows are written after every move, since they
+/// may land where an old run was read from.
+pub fn write_merged_table(
+    world: &mut World,
+    plan: &[RowSource],
+    pairs: &[ContactEnds],
+    new_row: impl Fn(ContactEnds) -> NewRow,
+) {
     let mut entities = std::mem::take(&mut world.resource_mut::<NeighborList>().entities);
-    let have = entities.len();
-    let want = rows.ends.len();
-    if want > have {
+    let want: usize = plan.iter().map(RowSource::len).sum();
+    if want > entities.len() {
         let spawned: Vec<Entity> = world
-            .spawn_batch((have..want).map(|_| ContactBundle::default()))
+            .spawn_batch((entities.len()..want).map(|_| ContactBundle::default()))
             .collect();
         entities.extend(spawned);
-    } else {
-        while entities.len() > want {
-            if let Some(e) = entities.pop() {
-                world.despawn(e);
-            }
-        }
     }
     let mut q = world.query_filtered::<(
         Entity,
@@ -521,13 +541,70 @@ pub fn write_contact_table(world: &mut World, rows: &ContactRows) {
             &entities[..],
             "contact table rows out of step with the pool"
         );
-        e.bypass_change_detection().copy_from_slice(&rows.ends);
-        k.bypass_change_detection().copy_from_slice(&rows.stiffness);
-        s.bypass_change_detection().copy_from_slice(&rows.state);
-        r.bypass_change_detection().copy_from_slice(&rows.reading);
-        f.bypass_change_detection().copy_from_slice(&rows.shear);
+        let (e, k, s, r, f) = (
+            e.bypass_change_detection(),
+            k.bypass_change_detection(),
+            s.bypass_change_detection(),
+            r.bypass_change_detection(),
+            f.bypass_change_detection(),
+        );
+        let mut move_run = |from: usize, len: usize, to: usize| {
+            if from != to {
+                let src = from..from + len;
+                e.copy_within(src.clone(), to);
+                k.copy_within(src.clone(), to);
+                s.copy_within(src.clone(), to);
+                r.copy_within(src.clone(), to);
+                f.copy_within(src, to);
+            }
+        };
+        let starts: Vec<usize> = plan
+            .iter()
+            .scan(0, |row, source| {
+                let start = *row;
+                *row += source.len();
+                Some(start)
+            })
+            .collect();
+        let old_runs = || {
+            plan.iter()
+                .zip(&starts)
+                .filter_map(|(source, &to)| match *source {
+                    RowSource::Old { from, len } => Some((from, len, to)),
+                    RowSource::New { .. } => None,
+                })
+        };
+        for (from, len, to) in old_runs().filter(|&(from, _, to)| to <= from) {
+            move_run(from, len, to);
+        }
+        let toward_end: Vec<(usize, usize, usize)> =
+            old_runs().filter(|&(from, _, to)| to > from).collect();
+        for &(from, len, to) in toward_end.iter().rev() {
+            move_run(from, len, to);
+        }
+        for (source, &to) in plan.iter().zip(&starts) {
+            if let RowSource::New { from, len } = *source {
+                let out = to..to + len;
+                for (o, &pair) in out.clone().zip(&pairs[from..from + len]) {
+                    let made = new_row(pair);
+                    e[o] = made.ends;
+                    k[o] = made.stiffness;
+                }
+                s[out.clone()].fill(ContactState::default());
+                r[out.clone()].fill(ContactReading {
+                    normal_force: 0.0,
+                    overlap: f64::NEG_INFINITY,
+                });
+                f[out].fill(ShearForce::default());
+            }
+        }
         cf.bypass_change_detection().fill(ContactForce::default());
         cm.bypass_change_detection().fill(ContactMoments::default());
+    }
+    while entities.len() > want {
+        if let Some(e) = entities.pop() {
+            world.despawn(e);
+        }
     }
     world.resource_mut::<NeighborList>().entities = entities;
 }
@@ -649,5 +726,160 @@ mod tests {
         assert!(build_adjacency(3, &shuffled, &[]).own_first.is_empty());
         let reversed = [pair(1, 0)];
         assert!(build_adjacency(2, &reversed, &[]).own_first.is_empty());
+    }
+
+    type Row = (
+        ContactEnds,
+        ContactStiffness,
+        ContactState,
+        ContactReading,
+        ShearForce,
+    );
+
+    fn table(world: &mut World) -> (Vec<Row>, bool) {
+        let mut q = world.query_filtered::<(
+            &ContactEnds,
+            &ContactStiffness,
+            &ContactState,
+            &ContactReading,
+            &ShearForce,
+            &ContactForce,
+            &ContactMoments,
+        ), With<Contact>>();
+        let mut outputs_zero = true;
+        let rows = q
+            .iter(world)
+            .map(|(e, k, s, r, f, cf, cm)| {
+                outputs_zero &= *cf == ContactForce::default() && *cm == ContactMoments::default();
+                (*e, *k, *s, *r, *f)
+            })
+            .collect();
+        (rows, outputs_zero)
+    }
+
+    fn made(e: ContactEnds) -> NewRow {
+        NewRow {
+            ends: e,
+            stiffness: ContactStiffness {
+                kn: f64::from(e.a),
+                ks: f64::from(e.b),
+            },
+        }
+    }
+
+    /// The table rewritten in place holds, row for row, what a merge into fresh columns
+    /// gives: old rows carry their history, new pairs start without one, bonded rows past
+    /// the skin stay while both bodies exist, whether the table grows or shrinks.
+    #[test]
+    fn merge_in_place_matches_a_merge_into_fresh_columns() {
+        use crate::rng::SimRng;
+        let mut rng = SimRng::seeded(3);
+        let (balls_before, balls_after) = (30u32, 28usize);
+        let candidates: Vec<ContactEnds> = (0..balls_before)
+            .flat_map(|a| {
+                ((a + 1)..balls_before)
+                    .chain((0..3).map(|w| WALL_BIT | w))
+                    .map(move |b| pair(a, b))
+            })
+            .collect();
+        let (mut grew, mut shrank, mut kept_bonded) = (0, 0, 0);
+        for round in 0..40 {
+            let density = 0.05 + 0.02 * f64::from(round % 10);
+            let old_pairs: Vec<ContactEnds> = candidates
+                .iter()
+                .copied()
+                .filter(|_| rng.uniform() < density)
+                .collect();
+            let mut world = World::new();
+            world.insert_resource(NeighborList::default());
+            let plan = merge_plan(&old_pairs, &[], &[], balls_before as usize, |_| true);
+            write_merged_table(&mut world, &plan, &old_pairs, made);
+            // every old row gets its own history; some are bonded
+            let mut q = world.query_filtered::<(
+                &mut ContactState,
+                &mut ContactReading,
+                &mut ShearForce,
+            ), With<Contact>>();
+            for (row, (mut s, mut r, mut f)) in q.iter_mut(&mut world).enumerate() {
+                let x = row as f64;
+                s.plastic_overlap = x;
+                if rng.uniform() < 0.3 {
+                    s.flags |= flags::BONDED;
+                }
+                r.normal_force = -x;
+                f.0 = DVec3::new(x, 2.0 * x, 3.0 * x);
+            }
+            let (old, _) = table(&mut world);
+
+            let (keep, add) = (
+                0.6 + 0.04 * f64::from(round % 10),
+                0.02 + 0.01 * f64::from(round % 7),
+            );
+            let new_pairs: Vec<ContactEnds> = candidates
+                .iter()
+                .copied()
+                .filter(|e| {
+                    let was = old_pairs.contains(e);
+                    let u = rng.uniform();
+                    ((was && u < keep) || (!was && u < add))
+                        && (e.a as usize) < balls_after
+                        && (e.is_wall() || (e.b as usize) < balls_after)
+                })
+                .collect();
+            let wall_exists = |id: u32| id != 2;
+
+            // the reference: a merge into fresh columns, one row at a time
+            let mut expected: Vec<Row> = Vec::new();
+            let (mut i, mut j) = (0, 0);
+            while i < new_pairs.len() || j < old.len() {
+                if j < old.len() && (i >= new_pairs.len() || old[j].0 < new_pairs[i]) {
+                    let e = old[j].0;
+                    if old[j].2.has(flags::BONDED)
+                        && (!e.is_wall() || wall_exists(e.wall()))
+                        && (e.a as usize) < balls_after
+                        && (e.is_wall() || (e.b as usize) < balls_after)
+                    {
+                        expected.push(old[j]);
+                        kept_bonded += 1;
+                    }
+                    j += 1;
+                } else if j < old.len() && old[j].0 == new_pairs[i] {
+                    expected.push(old[j]);
+                    (i, j) = (i + 1, j + 1);
+                } else {
+                    let e = new_pairs[i];
+                    let reading = ContactReading {
+                        normal_force: 0.0,
+                        overlap: f64::NEG_INFINITY,
+                    };
+                    let k = made(e).stiffness;
+                    expected.push((
+                        e,
+                        k,
+                        ContactState::default(),
+                        reading,
+                        ShearForce::default(),
+                    ));
+                    i += 1;
+                }
+            }
+
+            let ends: Vec<ContactEnds> = old.iter().map(|r| r.0).collect();
+            let state: Vec<ContactState> = old.iter().map(|r| r.2).collect();
+            let plan = merge_plan(&new_pairs, &ends, &state, balls_after, wall_exists);
+            write_merged_table(&mut world, &plan, &new_pairs, made);
+            let (got, outputs_zero) = table(&mut world);
+            assert!(got == expected, "round {round}");
+            assert!(outputs_zero, "round {round}");
+            assert_eq!(world.resource::<NeighborList>().entities.len(), got.len());
+            if got.len() > old.len() {
+                grew += 1;
+            }
+            if got.len() < old.len() {
+                shrank += 1;
+            }
+        }
+        assert!(grew > 5 && shrank > 5, "grew {grew}, shrank {shrank}");
+        assert!(kept_bonded > 50, "{kept_bonded}");
     }
 }
