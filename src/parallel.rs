@@ -31,14 +31,29 @@ pub fn sum_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
 
 /// Maximum of `f(i)` for `i` in `0..n` (0 when empty); max is order-independent.
 pub fn max_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    extreme_by_index(n, 0.0, f64::max, f)
+}
+
+/// Minimum of `f(i)` for `i` in `0..n` (infinity when empty); min is order-independent.
+pub fn min_by_index(n: usize, f: impl Fn(usize) -> f64 + Sync) -> f64 {
+    extreme_by_index(n, f64::INFINITY, f64::min, f)
+}
+
+/// `f64::max` or `f64::min` over `f(i)`: exact, so the grouping cannot change the result.
+fn extreme_by_index(
+    n: usize,
+    identity: f64,
+    pick: fn(f64, f64) -> f64,
+    f: impl Fn(usize) -> f64 + Sync,
+) -> f64 {
     (0..n.div_ceil(CHUNK))
         .into_par_iter()
         .map(|c| {
             let lo = c * CHUNK;
             let hi = (lo + CHUNK).min(n);
-            (lo..hi).map(&f).fold(0.0_f64, f64::max)
+            (lo..hi).map(&f).fold(identity, pick)
         })
-        .reduce(|| 0.0, f64::max)
+        .reduce(|| identity, pick)
 }
 
 /// Runs `f(0..n)` as `jobs` independent jobs at a time (studies and calibrations run

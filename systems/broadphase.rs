@@ -13,7 +13,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::components::*;
-use crate::parallel::{CHUNK, max_by_index};
+use crate::parallel::{CHUNK, max_by_index, min_by_index};
 use crate::resources::{Health, SimClock, TimeStep, TimeStepRule};
 use crate::simulation::{Plugin, Simulation, StepSystems};
 use crate::systems::contact::model::ContactModels;
@@ -189,11 +189,9 @@ pub fn rebuild_contacts(world: &mut World) {
             .unwrap_or((&[], &[]));
         merge_plan(&pairs, ends, state, n, wall_exists)
     };
-    let new_row = |e: ContactEnds| NewRow {
-        ends: e,
-        stiffness: new_contact_stiffness(&models, &balls, e),
-    };
-    write_merged_table(world, &plan, &pairs, new_row);
+    write_merged_table(world, &plan, &pairs, |e| {
+        new_contact_stiffness(&models, &balls, e)
+    });
 
     let (adjacency, critical) = {
         let mut q = world.query_filtered::<(&ContactEnds, &ContactStiffness), With<Contact>>();
@@ -322,14 +320,6 @@ pub fn merge_plan(
         }
     }
     plan
-}
-
-/// What a new contact row needs besides its defaults.
-pub struct NewRow {
-    /// Ends.
-    pub ends: ContactEnds,
-    /// Stiffness from its group's model.
-    pub stiffness: ContactStiffness,
 }
 
 /// The stiffness of a contact made now, from its group's model.
@@ -498,9 +488,9 @@ impl CellGrid {
 }
 
 /// Rewrites the contact table in place as `plan` says: old runs move within the table's
-/// columns, new pairs get default history and the stiffness `new_row` gives, and the entity
-/// pool grows by one batch spawn or shrinks from its end. Outputs (force, moments) start at
-/// zero.
+/// columns, new pairs get default history and the stiffness `new_stiffness` gives, and the
+/// entity pool grows by one batch spawn or shrinks from its end. Outputs (force, moments)
+/// start at zero. The columns are independent, so two tasks share them.
 ///
 /// No run is copied out and back: the plan's runs are in the same order in the old table
 /// and the new one, so a run that moves toward the start cannot overwrite a source not yet
@@ -511,13 +501,13 @@ pub fn write_merged_table(
     world: &mut World,
     plan: &[RowSource],
     pairs: &[ContactEnds],
-    new_row: impl Fn(ContactEnds) -> NewRow,
+    new_stiffness: impl Fn(ContactEnds) -> ContactStiffness + Sync,
 ) {
     let mut entities = std::mem::take(&mut world.resource_mut::<NeighborList>().entities);
-    let want: usize = plan.iter().map(RowSource::len).sum();
-    if want > entities.len() {
+    let moves = RowMoves::new(plan);
+    if moves.rows > entities.len() {
         let spawned: Vec<Entity> = world
-            .spawn_batch((entities.len()..want).map(|_| ContactBundle::default()))
+            .spawn_batch((entities.len()..moves.rows).map(|_| ContactBundle::default()))
             .collect();
         entities.extend(spawned);
     }
@@ -541,72 +531,84 @@ pub fn write_merged_table(
             &entities[..],
             "contact table rows out of step with the pool"
         );
-        let (e, k, s, r, f) = (
+        let (e, k, s, r, f, cf, cm) = (
             e.bypass_change_detection(),
             k.bypass_change_detection(),
             s.bypass_change_detection(),
             r.bypass_change_detection(),
             f.bypass_change_detection(),
+            cf.bypass_change_detection(),
+            cm.bypass_change_detection(),
         );
-        let mut move_run = |from: usize, len: usize, to: usize| {
-            if from != to {
-                let src = from..from + len;
-                e.copy_within(src.clone(), to);
-                k.copy_within(src.clone(), to);
-                s.copy_within(src.clone(), to);
-                r.copy_within(src.clone(), to);
-                f.copy_within(src, to);
-            }
+        let fresh_reading = ContactReading {
+            normal_force: 0.0,
+            overlap: f64::NEG_INFINITY,
         };
-        let starts: Vec<usize> = plan
-            .iter()
-            .scan(0, |row, source| {
-                let start = *row;
-                *row += source.len();
-                Some(start)
-            })
-            .collect();
-        let old_runs = || {
-            plan.iter()
-                .zip(&starts)
-                .filter_map(|(source, &to)| match *source {
-                    RowSource::Old { from, len } => Some((from, len, to)),
-                    RowSource::New { .. } => None,
-                })
-        };
-        for (from, len, to) in old_runs().filter(|&(from, _, to)| to <= from) {
-            move_run(from, len, to);
-        }
-        let toward_end: Vec<(usize, usize, usize)> =
-            old_runs().filter(|&(from, _, to)| to > from).collect();
-        for &(from, len, to) in toward_end.iter().rev() {
-            move_run(from, len, to);
-        }
-        for (source, &to) in plan.iter().zip(&starts) {
-            if let RowSource::New { from, len } = *source {
-                let out = to..to + len;
-                for (o, &pair) in out.clone().zip(&pairs[from..from + len]) {
-                    let made = new_row(pair);
-                    e[o] = made.ends;
-                    k[o] = made.stiffness;
-                }
-                s[out.clone()].fill(ContactState::default());
-                r[out.clone()].fill(ContactReading {
-                    normal_force: 0.0,
-                    overlap: f64::NEG_INFINITY,
-                });
-                f[out].fill(ShearForce::default());
-            }
-        }
-        cf.bypass_change_detection().fill(ContactForce::default());
-        cm.bypass_change_detection().fill(ContactMoments::default());
+        rayon::join(
+            || {
+                moves.apply(e, |i| pairs[i]);
+                moves.apply(s, |_| ContactState::default());
+                moves.apply(f, |_| ShearForce::default());
+                cf.fill(ContactForce::default());
+            },
+            || {
+                moves.apply(k, |i| new_stiffness(pairs[i]));
+                moves.apply(r, |_| fresh_reading);
+                cm.fill(ContactMoments::default());
+            },
+        );
     }
-    while entities.len() > want {
+    while entities.len() > moves.rows {
         if let Some(e) = entities.pop() {
             world.despawn(e);
         }
     }
     world.resource_mut::<NeighborList>().entities = entities;
+}
+
+/// A merge plan as moves within one column: the old runs in a safe order, then the new.
+struct RowMoves {
+    /// `(from, len, to)` of old runs moving toward the start, first to last, then of those
+    /// moving toward the end, last to first.
+    old: Vec<(usize, usize, usize)>,
+    /// `(first pair, len, to)` of new runs.
+    new: Vec<(usize, usize, usize)>,
+    /// Rows of the merged table.
+    rows: usize,
+}
+
+impl RowMoves {
+    fn new(plan: &[RowSource]) -> Self {
+        let (mut toward_start, mut toward_end, mut new) = (Vec::new(), Vec::new(), Vec::new());
+        let mut to = 0;
+        for source in plan {
+            match *source {
+                RowSource::Old { from, len } if to < from => toward_start.push((from, len, to)),
+                RowSource::Old { from, len } if to > from => toward_end.push((from, len, to)),
+                RowSource::Old { .. } => {}
+                RowSource::New { from, len } => new.push((from, len, to)),
+            }
+            to += source.len();
+        }
+        toward_start.extend(toward_end.into_iter().rev());
+        Self {
+            old: toward_start,
+            new,
+            rows: to,
+        }
+    }
+
+    /// Applies the moves to one column; `made(i)` is the value of new pair `i`.
+    fn apply<T: Copy>(&self, column: &mut [T], made: impl Fn(usize) -> T) {
+        for &(from, len, to) in &self.old {
+            column.copy_within(from..from + len, to);
+        }
+        for &(from, len, to) in &self.new {
+            for (slot, i) in column[to..to + len].iter_mut().zip(from..) {
+                *slot = made(i);
+            }
+        }
+    }
 }
 
 /// Builds the per-ball and per-wall contact lists.
@@ -673,11 +675,9 @@ fn critical_time_step(
     models: &ContactModels,
     rotation: bool,
 ) -> f64 {
-    let n = balls.position.len();
-    let mut best = f64::INFINITY;
-    for i in 0..n {
+    min_by_index(balls.position.len(), |i| {
         if !balls.free[i] {
-            continue;
+            return f64::INFINITY;
         }
         let r = balls.radius[i];
         let (mut k, mut kr) = (0.0, 0.0);
@@ -694,14 +694,15 @@ fn critical_time_step(
             k = kn;
             kr = ks * r * r;
         }
+        let mut best = f64::INFINITY;
         if k > 0.0 {
             best = best.min((balls.mass[i] / k).sqrt());
         }
         if rotation && kr > 0.0 {
             best = best.min((balls.inertia[i] / kr).sqrt());
         }
-    }
-    best
+        best
+    })
 }
 
 #[cfg(test)]
@@ -757,13 +758,10 @@ mod tests {
         (rows, outputs_zero)
     }
 
-    fn made(e: ContactEnds) -> NewRow {
-        NewRow {
-            ends: e,
-            stiffness: ContactStiffness {
-                kn: f64::from(e.a),
-                ks: f64::from(e.b),
-            },
+    fn made(e: ContactEnds) -> ContactStiffness {
+        ContactStiffness {
+            kn: f64::from(e.a),
+            ks: f64::from(e.b),
         }
     }
 
@@ -852,7 +850,7 @@ mod tests {
                         normal_force: 0.0,
                         overlap: f64::NEG_INFINITY,
                     };
-                    let k = made(e).stiffness;
+                    let k = made(e);
                     expected.push((
                         e,
                         k,
