@@ -9,7 +9,7 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::geometry::{self, Kinematics};
+use super::geometry::{self, Kinematics, Separation};
 use super::model::{ContactModel, ContactModels};
 use super::stiffness::PairSize;
 use super::{compression_softening_bond, hooke_history, linear, linear_contact_bond, shear};
@@ -200,9 +200,15 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     dt: f64,
     columns: ContactColumns,
 ) {
-    for_each_contact(columns, |ends, stiffness, out| {
-        contact::<SHEAR, ROTATION, VISCOUS>(balls, walls, models, dt, ends, stiffness, out)
-    });
+    for_each_contact(
+        columns,
+        |ends| separation(balls, walls, ends),
+        |ends, stiffness, separation, out| {
+            contact::<SHEAR, ROTATION, VISCOUS>(
+                balls, walls, models, dt, ends, stiffness, separation, out,
+            )
+        },
+    );
 }
 
 /// The kernel of a scene whose two groups both use the Hooke-history law (the peer scene):
@@ -219,56 +225,89 @@ fn hooke_kernel<const ROTATION: bool>(
     dt: f64,
     columns: ContactColumns,
 ) {
-    for_each_contact(columns, |ends, _, mut out| {
-        let a = ends.a as usize;
-        let xa = balls.position[a].0;
-        let ra = balls.radius[a].0;
-        let va = balls.velocity[a].0;
-        let wa = if ROTATION {
-            balls.angular_velocity[a].0
-        } else {
-            DVec3::ZERO
-        };
-        let (kin, p, body2) = if ends.is_wall() {
-            let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-                out.clear::<true, ROTATION>(f64::NEG_INFINITY);
+    for_each_contact(
+        columns,
+        |ends| separation(balls, walls, ends),
+        |ends, _, separation, mut out| {
+            if separation.overlap < 0.0 {
+                out.clear::<true, ROTATION>(separation.overlap);
                 return;
-            };
-            (
-                geometry::ball_wall::<false>(xa, ra, va, wa, &wall.plane, wall.velocity),
-                ball_wall,
-                (wall.velocity, DVec3::ZERO, 0.0),
-            )
-        } else {
-            let b = ends.b as usize;
-            let rb = balls.radius[b].0;
-            let vb = balls.velocity[b].0;
-            let wb = if ROTATION {
-                balls.angular_velocity[b].0
+            }
+            let a = ends.a as usize;
+            let ra = balls.radius[a].0;
+            let va = balls.velocity[a].0;
+            let wa = if ROTATION {
+                balls.angular_velocity[a].0
             } else {
                 DVec3::ZERO
             };
-            (
-                geometry::ball_ball::<false>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
-                ball_ball,
-                (vb, wb, rb),
-            )
-        };
-        if kin.overlap < 0.0 {
-            out.clear::<true, ROTATION>(kin.overlap);
-            return;
+            let (p, body2) = if ends.is_wall() {
+                // a missing wall has an overlap of minus infinity, cleared above
+                let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
+                    return;
+                };
+                (ball_wall, (wall.velocity, DVec3::ZERO, 0.0))
+            } else {
+                let b = ends.b as usize;
+                let rb = balls.radius[b].0;
+                let vb = balls.velocity[b].0;
+                let wb = if ROTATION {
+                    balls.angular_velocity[b].0
+                } else {
+                    DVec3::ZERO
+                };
+                (ball_ball, (vb, wb, rb))
+            };
+            hooke_history_contact::<ROTATION>(
+                p,
+                balls,
+                ends,
+                dt,
+                separation,
+                (va, wa, ra),
+                body2,
+                &mut out,
+            );
+        },
+    );
+}
+
+/// A contact's normal and overlap; a wall without a snapshot (removed) is infinitely far.
+#[inline(always)]
+fn separation(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    ends: ContactEnds,
+) -> Separation {
+    let a = ends.a as usize;
+    let (xa, ra) = (balls.position[a].0, balls.radius[a].0);
+    if ends.is_wall() {
+        match walls.get(ends.wall() as usize) {
+            Some(Some(wall)) => geometry::ball_wall_separation(xa, ra, &wall.plane),
+            _ => Separation {
+                normal: DVec3::ZERO,
+                overlap: f64::NEG_INFINITY,
+            },
         }
-        hooke_history_contact::<ROTATION>(p, balls, ends, dt, &kin, (va, wa, ra), body2, &mut out);
-    });
+    } else {
+        let b = ends.b as usize;
+        geometry::ball_ball_separation(xa, balls.position[b].0, ra, balls.radius[b].0)
+    }
 }
 
 /// Runs `contact` on every row of the table, in tasks of [`ROWS_PER_TASK`] rows; each row
-/// writes only its own outputs, so the task size cannot change a result.
+/// writes only its own outputs, so the task size cannot change a result. Within a task the
+/// rows go in blocks: first `separation` for the whole block, a short loop in which the
+/// square roots and divisions of many contacts are in flight together, then `contact`
+/// with each row's separation. In one loop a contact's long instruction chain kept the
+/// processor waiting on them one contact at a time (docs/performance.md, "Fifth session").
 #[inline(always)]
 fn for_each_contact(
     columns: ContactColumns,
-    contact: impl Fn(ContactEnds, ContactStiffness, ContactOutputs) + Sync,
+    separation: impl Fn(ContactEnds) -> Separation + Sync,
+    contact: impl Fn(ContactEnds, ContactStiffness, Separation, ContactOutputs) + Sync,
 ) {
+    const BLOCK: usize = 64;
     (
         (
             columns.ends.par_chunks(ROWS_PER_TASK),
@@ -283,18 +322,26 @@ fn for_each_contact(
         .into_par_iter()
         .for_each(
             |((ends, stiffness), state, reading, shear, force, moments)| {
-                for i in 0..ends.len() {
-                    contact(
-                        ends[i],
-                        stiffness[i],
-                        ContactOutputs {
-                            state: &mut state[i],
-                            reading: &mut reading[i],
-                            fs: &mut shear[i].0,
-                            force: &mut force[i].0,
-                            moments: &mut moments[i],
-                        },
-                    );
+                let mut block = [Separation::default(); BLOCK];
+                for start in (0..ends.len()).step_by(BLOCK) {
+                    let rows = start..(start + BLOCK).min(ends.len());
+                    for (g, e) in block.iter_mut().zip(&ends[rows.clone()]) {
+                        *g = separation(*e);
+                    }
+                    for (i, g) in rows.zip(&block) {
+                        contact(
+                            ends[i],
+                            stiffness[i],
+                            *g,
+                            ContactOutputs {
+                                state: &mut state[i],
+                                reading: &mut reading[i],
+                                fs: &mut shear[i].0,
+                                force: &mut force[i].0,
+                                moments: &mut moments[i],
+                            },
+                        );
+                    }
                 }
             },
         );
@@ -329,6 +376,7 @@ impl ContactOutputs<'_> {
 
 /// One contact: geometry, normal law, shear, damping, outputs.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -336,10 +384,10 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     dt: f64,
     ends: ContactEnds,
     stiffness: ContactStiffness,
+    separation: Separation,
     mut out: ContactOutputs,
 ) {
     let a = ends.a as usize;
-    let xa = balls.position[a].0;
     let ra = balls.radius[a].0;
     // velocities matter only to shear and dashpots
     let va = if SHEAR || VISCOUS {
@@ -361,7 +409,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
                 return;
             };
             (
-                geometry::ball_wall::<ROTATION>(xa, ra, va, wa, &wall.plane, wall.velocity),
+                geometry::ball_wall_motion::<ROTATION>(separation, ra, va, wa, wall.velocity),
                 PairSize::wall(ra),
                 f64::INFINITY,
                 &models.ball_wall,
@@ -381,7 +429,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
                 DVec3::ZERO
             };
             (
-                geometry::ball_ball::<ROTATION>(xa, balls.position[b].0, ra, rb, va, vb, wa, wb),
+                geometry::ball_ball_motion::<ROTATION>(separation, ra, rb, va, vb, wa, wb),
                 PairSize::balls(ra, rb),
                 if VISCOUS { balls.mass[b].0 } else { 0.0 },
                 &models.ball_ball,
@@ -421,7 +469,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
                 balls,
                 ends,
                 dt,
-                &kin,
+                separation,
                 (va, wa, ra),
                 body2,
                 &mut out,
@@ -496,12 +544,11 @@ fn hooke_history_contact<const ROTATION: bool>(
     balls: &BallColumns,
     ends: ContactEnds,
     dt: f64,
-    kin: &Kinematics,
+    Separation { normal: n, overlap }: Separation,
     (va, wa, ra): (DVec3, DVec3, f64),
     (vb, wb, rb): (DVec3, DVec3, f64),
     out: &mut ContactOutputs,
 ) {
-    let n = kin.normal;
     let ma = balls.mass[ends.a as usize].0;
     let mb = if ends.is_wall() {
         f64::INFINITY
@@ -515,7 +562,7 @@ fn hooke_history_contact<const ROTATION: bool>(
     let f = hooke_history::force(
         p,
         out.fs,
-        kin.overlap,
+        overlap,
         n,
         v,
         hooke_history::effective_mass(ma, mb),
@@ -528,7 +575,7 @@ fn hooke_history_contact<const ROTATION: bool>(
     }
     *out.reading = ContactReading {
         normal_force: f.normal,
-        overlap: kin.overlap,
+        overlap,
     };
     *out.force = f.normal * n + f.tangential;
     if ROTATION {

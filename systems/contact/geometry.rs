@@ -21,6 +21,44 @@ pub struct Kinematics {
     pub relative_velocity: DVec3,
 }
 
+/// Normal and overlap of a contact: the part of the kinematics with a square root and a
+/// division. The force kernel computes it for a block of contacts in a first, short loop,
+/// so that these long-latency operations of many contacts overlap.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Separation {
+    /// Unit normal from body 1 to body 2.
+    pub normal: DVec3,
+    /// `R1 + R2 - d` (or `R - distance` on a wall); negative is a gap.
+    pub overlap: f64,
+}
+
+/// Separation of two balls; coincident centres get the normal `+z`.
+#[inline(always)]
+pub fn ball_ball_separation(xa: DVec3, xb: DVec3, ra: f64, rb: f64) -> Separation {
+    let d = xb - xa;
+    let dist2 = d.length_squared();
+    let (normal, dist) = if dist2 > 0.0 {
+        let dist = dist2.sqrt();
+        (d / dist, dist)
+    } else {
+        (DVec3::Z, 0.0)
+    };
+    Separation {
+        normal,
+        overlap: ra + rb - dist,
+    }
+}
+
+/// Separation of a ball from a planar wall.
+#[inline(always)]
+pub fn ball_wall_separation(xa: DVec3, ra: f64, plane: &WallPlane) -> Separation {
+    let distance = (xa - plane.point).dot(plane.normal);
+    Separation {
+        normal: -plane.normal,
+        overlap: ra - distance,
+    }
+}
+
 /// Kinematics of two balls; `ROTATION` adds the spin terms to the contact velocity.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -34,15 +72,20 @@ pub fn ball_ball<const ROTATION: bool>(
     wa: DVec3,
     wb: DVec3,
 ) -> Kinematics {
-    let d = xb - xa;
-    let dist2 = d.length_squared();
-    let (normal, dist) = if dist2 > 0.0 {
-        let dist = dist2.sqrt();
-        (d / dist, dist)
-    } else {
-        (DVec3::Z, 0.0)
-    };
-    let overlap = ra + rb - dist;
+    ball_ball_motion::<ROTATION>(ball_ball_separation(xa, xb, ra, rb), ra, rb, va, vb, wa, wb)
+}
+
+/// Kinematics of two balls from their separation.
+#[inline(always)]
+pub fn ball_ball_motion<const ROTATION: bool>(
+    Separation { normal, overlap }: Separation,
+    ra: f64,
+    rb: f64,
+    va: DVec3,
+    vb: DVec3,
+    wa: DVec3,
+    wb: DVec3,
+) -> Kinematics {
     let arm_a = ra - 0.5 * overlap;
     let arm_b = rb - 0.5 * overlap;
     let mut relative_velocity = vb - va;
@@ -69,9 +112,24 @@ pub fn ball_wall<const ROTATION: bool>(
     plane: &WallPlane,
     wall_velocity: DVec3,
 ) -> Kinematics {
-    let distance = (xa - plane.point).dot(plane.normal);
-    let normal = -plane.normal;
-    let overlap = ra - distance;
+    ball_wall_motion::<ROTATION>(
+        ball_wall_separation(xa, ra, plane),
+        ra,
+        va,
+        wa,
+        wall_velocity,
+    )
+}
+
+/// Kinematics of a ball against a wall from their separation.
+#[inline(always)]
+pub fn ball_wall_motion<const ROTATION: bool>(
+    Separation { normal, overlap }: Separation,
+    ra: f64,
+    va: DVec3,
+    wa: DVec3,
+    wall_velocity: DVec3,
+) -> Kinematics {
     let arm_a = ra - 0.5 * overlap;
     let mut relative_velocity = wall_velocity - va;
     if ROTATION {
