@@ -374,7 +374,7 @@ impl ContactOutputs<'_> {
     }
 }
 
-/// One contact: geometry, normal law, shear, damping, outputs.
+/// One contact from its separation: motion, normal law, shear, damping, outputs.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
