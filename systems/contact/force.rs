@@ -212,9 +212,8 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 }
 
 /// The kernel of a scene whose two groups both use the Hooke-history law (the peer scene):
-/// no dispatch on the model per contact, and none of the general path's kinematics that this
-/// law does not read (it takes its own lever arms). Same operations in the same order as
-/// [`hooke_history_contact`] on the general path, so the same bits.
+/// no dispatch on the model per contact. The general kernel sends its Hooke-history
+/// contacts to the same [`hooke_history_contact`], so both give the same bits.
 fn hooke_kernel<const ROTATION: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -228,46 +227,9 @@ fn hooke_kernel<const ROTATION: bool>(
     for_each_contact(
         columns,
         |ends| separation(balls, walls, ends),
-        |ends, _, separation, mut out| {
-            if separation.overlap < 0.0 {
-                out.clear::<true, ROTATION>(separation.overlap);
-                return;
-            }
-            let a = ends.a as usize;
-            let ra = balls.radius[a].0;
-            let va = balls.velocity[a].0;
-            let wa = if ROTATION {
-                balls.angular_velocity[a].0
-            } else {
-                DVec3::ZERO
-            };
-            let (p, body2) = if ends.is_wall() {
-                // a missing wall has an overlap of minus infinity, cleared above
-                let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-                    return;
-                };
-                (ball_wall, (wall.velocity, DVec3::ZERO, 0.0))
-            } else {
-                let b = ends.b as usize;
-                let rb = balls.radius[b].0;
-                let vb = balls.velocity[b].0;
-                let wb = if ROTATION {
-                    balls.angular_velocity[b].0
-                } else {
-                    DVec3::ZERO
-                };
-                (ball_ball, (vb, wb, rb))
-            };
-            hooke_history_contact::<ROTATION>(
-                p,
-                balls,
-                ends,
-                dt,
-                separation,
-                (va, wa, ra),
-                body2,
-                &mut out,
-            );
+        |ends, _, separation, out| {
+            let p = if ends.is_wall() { ball_wall } else { ball_ball };
+            hooke_history_contact::<ROTATION>(p, balls, walls, dt, ends, separation, out);
         },
     );
 }
@@ -387,6 +349,16 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     separation: Separation,
     mut out: ContactOutputs,
 ) {
+    let group_model = if ends.is_wall() {
+        &models.ball_wall
+    } else {
+        &models.ball_ball
+    };
+    // this law takes its own lever arms: none of the kinematics below
+    if let ContactModel::HookeHistory(p) = group_model {
+        hooke_history_contact::<ROTATION>(p, balls, walls, dt, ends, separation, out);
+        return;
+    }
     let a = ends.a as usize;
     let ra = balls.radius[a].0;
     // velocities matter only to shear and dashpots
@@ -400,45 +372,38 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     } else {
         DVec3::ZERO
     };
-    // body 2's velocity, spin and full radius, for laws that take their own lever arms
-    type Body2 = (DVec3, DVec3, f64);
-    let (kin, size, b_mass, model, body2): (Kinematics, PairSize, f64, &ContactModel, Body2) =
-        if ends.is_wall() {
-            let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-                out.clear::<SHEAR, ROTATION>(f64::NEG_INFINITY);
-                return;
-            };
-            (
-                geometry::ball_wall_motion::<ROTATION>(separation, ra, va, wa, wall.velocity),
-                PairSize::wall(ra),
-                f64::INFINITY,
-                &models.ball_wall,
-                (wall.velocity, DVec3::ZERO, 0.0),
-            )
-        } else {
-            let b = ends.b as usize;
-            let rb = balls.radius[b].0;
-            let vb = if SHEAR || VISCOUS {
-                balls.velocity[b].0
-            } else {
-                DVec3::ZERO
-            };
-            let wb = if ROTATION {
-                balls.angular_velocity[b].0
-            } else {
-                DVec3::ZERO
-            };
-            (
-                geometry::ball_ball_motion::<ROTATION>(separation, ra, rb, va, vb, wa, wb),
-                PairSize::balls(ra, rb),
-                if VISCOUS { balls.mass[b].0 } else { 0.0 },
-                &models.ball_ball,
-                (vb, wb, rb),
-            )
+    let (kin, size, b_mass): (Kinematics, PairSize, f64) = if ends.is_wall() {
+        let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
+            out.clear::<SHEAR, ROTATION>(f64::NEG_INFINITY);
+            return;
         };
+        (
+            geometry::ball_wall_motion::<ROTATION>(separation, ra, va, wa, wall.velocity),
+            PairSize::wall(ra),
+            f64::INFINITY,
+        )
+    } else {
+        let b = ends.b as usize;
+        let rb = balls.radius[b].0;
+        let vb = if SHEAR || VISCOUS {
+            balls.velocity[b].0
+        } else {
+            DVec3::ZERO
+        };
+        let wb = if ROTATION {
+            balls.angular_velocity[b].0
+        } else {
+            DVec3::ZERO
+        };
+        (
+            geometry::ball_ball_motion::<ROTATION>(separation, ra, rb, va, vb, wa, wb),
+            PairSize::balls(ra, rb),
+            if VISCOUS { balls.mass[b].0 } else { 0.0 },
+        )
+    };
     let kn = stiffness.kn;
     // linear contacts have no history: their state column is never read
-    let (mut fn_, broke, friction, shear_strength) = match model {
+    let (mut fn_, broke, friction, shear_strength) = match group_model {
         ContactModel::Linear(p) => {
             if kin.overlap < 0.0 {
                 out.clear::<SHEAR, ROTATION>(kin.overlap);
@@ -459,23 +424,8 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
             let (f, broke) = linear_contact_bond::normal_force(p, kn, out.state, kin.overlap, size);
             (f, broke, p.friction, p.strength.forces(size).1)
         }
-        ContactModel::HookeHistory(p) => {
-            if kin.overlap < 0.0 {
-                out.clear::<SHEAR, ROTATION>(kin.overlap);
-                return;
-            }
-            hooke_history_contact::<ROTATION>(
-                p,
-                balls,
-                ends,
-                dt,
-                separation,
-                (va, wa, ra),
-                body2,
-                &mut out,
-            );
-            return;
-        }
+        // sent to its own function at the top
+        ContactModel::HookeHistory(_) => return,
         ContactModel::CompressionSofteningBond(p) => {
             if kin.overlap < 0.0 && !out.state.has(flags::BONDED) {
                 out.clear::<SHEAR, ROTATION>(kin.overlap);
@@ -535,20 +485,41 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 }
 
 /// The LAMMPS `gran/hooke/history` contact: its own dashpots, full-radius lever arms in the
-/// contact velocity and the torques (see [`hooke_history`]). Needs the velocities, which the
-/// kernel loads because the model asks for shear ([`ContactModel::needs_shear`]).
+/// contact velocity and the torques (see [`hooke_history`]); separated bodies carry nothing
+/// and lose their history.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn hooke_history_contact<const ROTATION: bool>(
     p: &hooke_history::HookeHistoryParams,
     balls: &BallColumns,
-    ends: ContactEnds,
+    walls: &[Option<WallSnapshot>],
     dt: f64,
+    ends: ContactEnds,
     Separation { normal: n, overlap }: Separation,
-    (va, wa, ra): (DVec3, DVec3, f64),
-    (vb, wb, rb): (DVec3, DVec3, f64),
-    out: &mut ContactOutputs,
+    mut out: ContactOutputs,
 ) {
+    if overlap < 0.0 {
+        out.clear::<true, ROTATION>(overlap);
+        return;
+    }
+    let spin = |row: usize| {
+        if ROTATION {
+            balls.angular_velocity[row].0
+        } else {
+            DVec3::ZERO
+        }
+    };
+    let a = ends.a as usize;
+    let (va, wa, ra) = (balls.velocity[a].0, spin(a), balls.radius[a].0);
+    let (vb, wb, rb) = if ends.is_wall() {
+        // a missing wall has an overlap of minus infinity, cleared above
+        let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
+            return;
+        };
+        (wall.velocity, DVec3::ZERO, 0.0)
+    } else {
+        let b = ends.b as usize;
+        (balls.velocity[b].0, spin(b), balls.radius[b].0)
+    };
     let ma = balls.mass[ends.a as usize].0;
     let mb = if ends.is_wall() {
         f64::INFINITY
