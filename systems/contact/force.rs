@@ -10,6 +10,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::geometry::{self, Kinematics, Separation};
+use super::lanes::{DVec3s, F64s, LANES, Mask};
 use super::model::{ContactModel, ContactModels};
 use super::stiffness::PairSize;
 use super::{compression_softening_bond, hooke_history, linear, linear_contact_bond, shear};
@@ -200,38 +201,97 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     dt: f64,
     columns: ContactColumns,
 ) {
-    for_each_contact(
-        columns,
-        |ends| separation(balls, walls, ends),
-        |ends, stiffness, separation, out| {
+    for_each_block(columns, |ends, stiffness, scratch, mut out| {
+        let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+        for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
             contact::<SHEAR, ROTATION, VISCOUS>(
-                balls, walls, models, dt, ends, stiffness, separation, out,
-            )
-        },
-    );
+                balls,
+                walls,
+                models,
+                dt,
+                *e,
+                stiffness[i],
+                *g,
+                out.row(i),
+            );
+        }
+    });
 }
 
+/// The Hooke-history law of both groups, bundled for the kernel.
+type HookePair<'a> = (
+    &'a hooke_history::HookeHistoryParams,
+    &'a hooke_history::HookeHistoryParams,
+);
+
 /// The kernel of a scene whose two groups both use the Hooke-history law (the peer scene):
-/// no dispatch on the model per contact. The general kernel sends its Hooke-history
-/// contacts to the same [`hooke_history_contact`], so both give the same bits.
+/// no dispatch on the model per contact, and the touching ball-ball contacts of a block go
+/// through the law [`LANES`] at a time ([`hooke_ball_group`]).
 fn hooke_kernel<const ROTATION: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
-    (ball_ball, ball_wall): (
-        &hooke_history::HookeHistoryParams,
-        &hooke_history::HookeHistoryParams,
-    ),
+    params: HookePair,
     dt: f64,
     columns: ContactColumns,
 ) {
-    for_each_contact(
-        columns,
-        |ends| separation(balls, walls, ends),
-        |ends, _, separation, out| {
-            let p = if ends.is_wall() { ball_wall } else { ball_ball };
-            hooke_history_contact::<ROTATION>(p, balls, walls, dt, ends, separation, out);
-        },
-    );
+    for_each_block(columns, |ends, _, scratch, out| {
+        hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
+    });
+}
+
+/// One block of the Hooke kernel. Walls, gaps and the block's last few touching contacts
+/// go one at a time through [`hooke_history_contact`], the function the general kernel
+/// sends its Hooke-history contacts to; the lanes give the same bits.
+#[inline(always)]
+fn hooke_block<const ROTATION: bool>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    (ball_ball, ball_wall): HookePair,
+    dt: f64,
+    ends: &[ContactEnds],
+    scratch: &mut BlockScratch,
+    mut out: BlockOutputs,
+) {
+    let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+    let touching = &mut scratch.touching;
+    let mut count = 0;
+    for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
+        if !e.is_wall() && g.overlap >= 0.0 {
+            touching[count] = i;
+            count += 1;
+        } else {
+            let p = if e.is_wall() { ball_wall } else { ball_ball };
+            hooke_history_contact::<ROTATION>(p, balls, walls, dt, *e, *g, out.row(i));
+        }
+    }
+    let mut groups = touching[..count].chunks_exact(LANES);
+    for group in groups.by_ref() {
+        let mut rows = [0; LANES];
+        rows.copy_from_slice(group);
+        hooke_ball_group::<ROTATION>(ball_ball, balls, dt, rows, ends, separations, &mut out);
+    }
+    for &i in groups.remainder() {
+        let (e, g) = (ends[i], separations[i]);
+        hooke_history_contact::<ROTATION>(ball_ball, balls, walls, dt, e, g, out.row(i));
+    }
+}
+
+/// The separations of a block's rows, in one short loop: the square roots and divisions of
+/// many contacts are in flight together. In one loop with the law, a contact's long
+/// instruction chain kept the processor waiting on them one contact at a time
+/// (docs/performance.md, "Fifth session").
+#[inline(always)]
+fn block_separations<'b>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    ends: &[ContactEnds],
+    buffer: &'b mut [Separation; BLOCK],
+) -> &'b [Separation] {
+    let separations = &mut buffer[..ends.len()];
+    for (g, e) in separations.iter_mut().zip(ends) {
+        *g = separation(balls, walls, *e);
+    }
+    separations
 }
 
 /// A contact's normal and overlap; a wall without a snapshot (removed) is infinitely far.
@@ -257,19 +317,17 @@ fn separation(
     }
 }
 
-/// Runs `contact` on every row of the table, in tasks of [`ROWS_PER_TASK`] rows; each row
-/// writes only its own outputs, so the task size cannot change a result. Within a task the
-/// rows go in blocks: first `separation` for the whole block, a short loop in which the
-/// square roots and divisions of many contacts are in flight together, then `contact`
-/// with each row's separation. In one loop a contact's long instruction chain kept the
-/// processor waiting on them one contact at a time (docs/performance.md, "Fifth session").
+/// Rows per block of [`for_each_block`].
+const BLOCK: usize = 64;
+
+/// Runs `block` on every block of [`BLOCK`] rows of the table, in tasks of
+/// [`ROWS_PER_TASK`] rows; each row writes only its own outputs, so neither the task size
+/// nor the block size can change a result.
 #[inline(always)]
-fn for_each_contact(
+fn for_each_block(
     columns: ContactColumns,
-    separation: impl Fn(ContactEnds) -> Separation + Sync,
-    contact: impl Fn(ContactEnds, ContactStiffness, Separation, ContactOutputs) + Sync,
+    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync,
 ) {
-    const BLOCK: usize = 64;
     (
         (
             columns.ends.par_chunks(ROWS_PER_TASK),
@@ -284,29 +342,58 @@ fn for_each_contact(
         .into_par_iter()
         .for_each(
             |((ends, stiffness), state, reading, shear, force, moments)| {
-                let mut block = [Separation::default(); BLOCK];
+                let mut scratch = BlockScratch {
+                    separations: [Separation::default(); BLOCK],
+                    touching: [0; BLOCK],
+                };
                 for start in (0..ends.len()).step_by(BLOCK) {
                     let rows = start..(start + BLOCK).min(ends.len());
-                    for (g, e) in block.iter_mut().zip(&ends[rows.clone()]) {
-                        *g = separation(*e);
-                    }
-                    for (i, g) in rows.zip(&block) {
-                        contact(
-                            ends[i],
-                            stiffness[i],
-                            *g,
-                            ContactOutputs {
-                                state: &mut state[i],
-                                reading: &mut reading[i],
-                                fs: &mut shear[i].0,
-                                force: &mut force[i].0,
-                                moments: &mut moments[i],
-                            },
-                        );
-                    }
+                    block(
+                        &ends[rows.clone()],
+                        &stiffness[rows.clone()],
+                        &mut scratch,
+                        BlockOutputs {
+                            state: &mut state[rows.clone()],
+                            reading: &mut reading[rows.clone()],
+                            shear: &mut shear[rows.clone()],
+                            force: &mut force[rows.clone()],
+                            moments: &mut moments[rows],
+                        },
+                    );
                 }
             },
         );
+}
+
+/// A task's working space for one block at a time, made once per task.
+struct BlockScratch {
+    /// Each row's separation.
+    separations: [Separation; BLOCK],
+    /// Rows of the block whose contact goes through lanes.
+    touching: [usize; BLOCK],
+}
+
+/// The output columns of one block's rows.
+struct BlockOutputs<'a> {
+    state: &'a mut [ContactState],
+    reading: &'a mut [ContactReading],
+    shear: &'a mut [ShearForce],
+    force: &'a mut [ContactForce],
+    moments: &'a mut [ContactMoments],
+}
+
+impl BlockOutputs<'_> {
+    /// The outputs of row `i` of the block.
+    #[inline(always)]
+    fn row(&mut self, i: usize) -> ContactOutputs<'_> {
+        ContactOutputs {
+            state: &mut self.state[i],
+            reading: &mut self.reading[i],
+            fs: &mut self.shear[i].0,
+            force: &mut self.force[i].0,
+            moments: &mut self.moments[i],
+        }
+    }
 }
 
 /// The columns one contact writes.
@@ -556,6 +643,67 @@ fn hooke_history_contact<const ROTATION: bool>(
     }
 }
 
+/// [`LANES`] touching ball-ball contacts of a block (`rows`) through the Hooke-history law
+/// at once: [`hooke_history_contact`] operation for operation, on lanes, so each contact
+/// gets its bits. The gathers from the ball columns and the scatters to the contact rows
+/// stay one contact at a time; the arithmetic between them runs on vector instructions.
+#[inline(always)]
+fn hooke_ball_group<const ROTATION: bool>(
+    p: &hooke_history::HookeHistoryParams,
+    balls: &BallColumns,
+    dt: f64,
+    rows: [usize; LANES],
+    ends: &[ContactEnds],
+    separations: &[Separation],
+    out: &mut BlockOutputs,
+) {
+    let a: [usize; LANES] = std::array::from_fn(|l| ends[rows[l]].a as usize);
+    let b: [usize; LANES] = std::array::from_fn(|l| ends[rows[l]].b as usize);
+    let n = DVec3s::from_fn(|l| separations[rows[l]].normal);
+    let overlap = F64s::from_fn(|l| separations[rows[l]].overlap);
+    let ra = F64s::from_fn(|l| balls.radius[a[l]].0);
+    let rb = F64s::from_fn(|l| balls.radius[b[l]].0);
+    let mut v =
+        DVec3s::from_fn(|l| balls.velocity[b[l]].0) - DVec3s::from_fn(|l| balls.velocity[a[l]].0);
+    if ROTATION {
+        let wa = DVec3s::from_fn(|l| balls.angular_velocity[a[l]].0);
+        let wb = DVec3s::from_fn(|l| balls.angular_velocity[b[l]].0);
+        v = v - (ra * wa + rb * wb).cross(n);
+    }
+    let ma = F64s::from_fn(|l| balls.mass[a[l]].0);
+    let mb = F64s::from_fn(|l| balls.mass[b[l]].0);
+    // hooke_history::effective_mass, with its case of an infinite mass
+    let finite = Mask(std::array::from_fn(|l| {
+        if mb.0[l].is_finite() { !0 } else { 0 }
+    }));
+    let m_eff = finite.select(ma * mb / (ma + mb), ma);
+    let mut spring = DVec3s::from_fn(|l| out.shear[rows[l]].0);
+    let f = hooke_history::force_lanes(p, &mut spring, overlap, n, v, m_eff, dt);
+    let force = f.normal * n + f.tangential;
+    let torque = n.cross(f.tangential);
+    let (on_a, on_b) = ((-ra) * torque, (-rb) * torque);
+    for (l, &i) in rows.iter().enumerate() {
+        let state = &mut out.state[i];
+        if f.sliding.get(l) {
+            state.flags |= flags::SLIDING;
+        } else {
+            state.flags &= !flags::SLIDING;
+        }
+        out.reading[i] = ContactReading {
+            normal_force: f.normal.0[l],
+            overlap: overlap.0[l],
+        };
+        out.shear[i].0 = spring.get(l);
+        out.force[i].0 = force.get(l);
+        if ROTATION {
+            out.moments[i] = ContactMoments {
+                on_a: on_a.get(l),
+                on_b: on_b.get(l),
+            };
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::model::ViscousDamping;
@@ -634,6 +782,7 @@ mod tests {
         Vec<ContactMoments>,
     );
 
+    /// Two steps of the scene, through the Hooke kernel or the general one.
     fn run(s: &Scene, rotation: bool, general: bool, viscous: bool) -> Outputs {
         let law = hooke_history::HookeHistoryParams {
             kn: 1e4,
@@ -642,12 +791,13 @@ mod tests {
             gamma_t: 2.5e4,
             friction: 0.3,
         };
+        let wall_law = hooke_history::HookeHistoryParams {
+            friction: 0.6,
+            ..law
+        };
         let models = ContactModels {
             ball_ball: ContactModel::HookeHistory(law),
-            ball_wall: ContactModel::HookeHistory(hooke_history::HookeHistoryParams {
-                friction: 0.6,
-                ..law
-            }),
+            ball_wall: ContactModel::HookeHistory(wall_law),
             viscous: viscous.then_some(ViscousDamping {
                 normal_ratio: 0.2,
                 shear_ratio: 0.1,
@@ -690,18 +840,10 @@ mod tests {
                 moments: &mut out.4,
             };
             let dt = 1e-7;
+            let hooke = (&law, &wall_law);
             match (general, rotation, viscous) {
-                (false, _, _) => run_kernel(
-                    &balls,
-                    &walls,
-                    &models,
-                    ModelFeatures {
-                        rotation,
-                        ..ModelFeatures::default()
-                    },
-                    dt,
-                    columns,
-                ),
+                (false, false, _) => hooke_kernel::<false>(&balls, &walls, hooke, dt, columns),
+                (false, true, _) => hooke_kernel::<true>(&balls, &walls, hooke, dt, columns),
                 (true, false, false) => {
                     kernel::<true, false, false>(&balls, &walls, &models, dt, columns)
                 }
@@ -731,8 +873,9 @@ mod tests {
         b
     }
 
-    /// The Hooke-history kernel gives the bits of the general kernel's Hooke-history path,
-    /// with and without rotation (viscous damping is not part of this law on either path).
+    /// The Hooke-history kernel, with its lanes, gives the bits of the general kernel's
+    /// Hooke-history path, one contact at a time, with and without rotation (viscous
+    /// damping is not part of this law on either path).
     #[test]
     fn hooke_kernel_gives_the_bits_of_the_general_path() {
         let s = scene();

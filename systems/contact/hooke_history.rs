@@ -23,6 +23,8 @@
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
+use super::lanes::{DVec3s, F64s, Mask};
+
 /// Parameters of LAMMPS `gran/hooke/history kn kt gamma_n gamma_t xmu dampflag=1`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HookeHistoryParams {
@@ -94,6 +96,56 @@ pub fn force(
     }
 }
 
+/// What one evaluation of the law gives for a group of contacts.
+#[derive(Clone, Copy, Debug)]
+pub struct HookeHistoryForces {
+    /// Signed normal forces.
+    pub normal: F64s,
+    /// Tangential forces.
+    pub tangential: DVec3s,
+    /// Where the Coulomb cap acted.
+    pub sliding: Mask,
+}
+
+/// [`force`] for [`LANES`](super::lanes::LANES) touching contacts at once, operation for operation, so each
+/// contact gets the bits of [`force`]; its branches become selects, and the cap's square
+/// root and division run only when a contact of the group slides.
+#[inline(always)]
+pub fn force_lanes(
+    p: &HookeHistoryParams,
+    spring: &mut DVec3s,
+    overlap: F64s,
+    n: DVec3s,
+    relative_velocity: DVec3s,
+    m_eff: F64s,
+    dt: f64,
+) -> HookeHistoryForces {
+    let splat = F64s::splat;
+    let vn = relative_velocity.dot(n);
+    let normal = splat(p.kn) * overlap - m_eff * splat(p.gamma_n) * vn;
+    let vtr = relative_velocity - vn * n;
+    let mut s = *spring - splat(p.kt * dt) * vtr;
+    let had_history = s.ne_zero();
+    s = s - s.dot(n) * n;
+    let dashpot = m_eff * splat(p.gamma_t) * vtr;
+    let mut ft = s - dashpot;
+    let cap = splat(p.friction) * normal.abs();
+    let mag2 = ft.length_squared();
+    let sliding = mag2.gt(cap * cap);
+    if sliding.any() {
+        let capped = sliding.and(had_history);
+        let scaled = (cap / mag2.sqrt()) * ft;
+        s = capped.select3(scaled + dashpot, s);
+        ft = capped.select3(scaled, sliding.select3(DVec3s::ZERO, ft));
+    }
+    *spring = s;
+    HookeHistoryForces {
+        normal,
+        tangential: ft,
+        sliding,
+    }
+}
+
 /// Effective mass of two bodies; an infinite `m2` (a wall) gives `m1`.
 #[inline(always)]
 pub fn effective_mass(m1: f64, m2: f64) -> f64 {
@@ -106,6 +158,7 @@ pub fn effective_mass(m1: f64, m2: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    use super::super::lanes::LANES;
     use super::*;
 
     /// The benchmark's parameters (`lammps/in.bench`).
@@ -221,6 +274,65 @@ mod tests {
         );
         assert!(f.sliding);
         assert_eq!(f.tangential, DVec3::ZERO);
+    }
+
+    /// The lanes give each contact the bits of the scalar law: sliding with and without
+    /// history (kt = 0 and no stored spring), capped and free, in any mix over the lanes.
+    #[test]
+    fn force_lanes_gives_the_bits_of_force() {
+        let mut rng = crate::rng::SimRng::seeded(5);
+        let v3 = |s: f64, rng: &mut crate::rng::SimRng| {
+            DVec3::new(rng.range(-s, s), rng.range(-s, s), rng.range(-s, s))
+        };
+        let mut cases = [0usize; 3];
+        for round in 0..400 {
+            let p = HookeHistoryParams {
+                kt: if round % 3 == 0 { 0.0 } else { 1.5e4 },
+                ..bench()
+            };
+            let spring: [DVec3; LANES] = std::array::from_fn(|l| {
+                if round % 3 == 0 || l == 0 {
+                    DVec3::ZERO
+                } else {
+                    v3(0.05, &mut rng)
+                }
+            });
+            let n: [DVec3; LANES] = std::array::from_fn(|_| v3(1.0, &mut rng).normalize());
+            let v: [DVec3; LANES] = std::array::from_fn(|_| v3(0.5, &mut rng));
+            let overlap: [f64; LANES] = std::array::from_fn(|_| rng.range(0.0, 2e-6));
+            let m: [f64; LANES] = std::array::from_fn(|_| rng.range(1e-9, 5e-8));
+            let mut lanes_spring = DVec3s::from_fn(|l| spring[l]);
+            let f = force_lanes(
+                &p,
+                &mut lanes_spring,
+                F64s(overlap),
+                DVec3s::from_fn(|l| n[l]),
+                DVec3s::from_fn(|l| v[l]),
+                F64s(m),
+                1e-7,
+            );
+            for l in 0..LANES {
+                let mut s = spring[l];
+                let one = force(&p, &mut s, overlap[l], n[l], v[l], m[l], 1e-7);
+                assert_eq!(f.normal.0[l].to_bits(), one.normal.to_bits());
+                assert_eq!(
+                    f.tangential.get(l).to_array().map(f64::to_bits),
+                    one.tangential.to_array().map(f64::to_bits)
+                );
+                assert_eq!(
+                    lanes_spring.get(l).to_array().map(f64::to_bits),
+                    s.to_array().map(f64::to_bits)
+                );
+                assert_eq!(f.sliding.get(l), one.sliding);
+                let history = spring[l] != DVec3::ZERO || p.kt != 0.0;
+                cases[match (one.sliding, history) {
+                    (false, _) => 0,
+                    (true, true) => 1,
+                    (true, false) => 2,
+                }] += 1;
+            }
+        }
+        assert!(cases.iter().all(|&c| c > 20), "{cases:?}");
     }
 
     #[test]

@@ -5,6 +5,7 @@ pub mod compression_softening_bond;
 pub mod force;
 pub mod geometry;
 pub mod hooke_history;
+pub mod lanes;
 pub mod linear;
 pub mod linear_contact_bond;
 pub mod model;
