@@ -305,6 +305,22 @@ pub fn peer_params() -> HookeHistoryParams {
 /// gravity, no local damping, dt 1e-7 s, five fixed walls and the top wall `z+` moving down
 /// at 0.25 m/s from time 0.
 pub fn peer_scene(root: &Path) -> Result<Simulation, String> {
+    peer_scene_with_skin(root, PEER_SKIN)
+}
+
+/// Allowed neighbour skins of the peer scene, m: above zero, below a tenth of the box.
+pub const PEER_SKIN_RANGE: (f64, f64) = (0.0, 0.1 * PEER_EDGE);
+
+/// [`peer_scene`] with another neighbour skin, m. The skin is a speed knob, not physics:
+/// a contact carries no history once its bodies separate, and a listed pair with a gap adds
+/// exact zeros, so any skin gives the same bits (tested in `tests/peer_physics.rs`).
+pub fn peer_scene_with_skin(root: &Path, skin: f64) -> Result<Simulation, String> {
+    let (lo, hi) = PEER_SKIN_RANGE;
+    if !(skin > lo && skin < hi) {
+        return Err(format!(
+            "--skin: {skin} m is outside the allowed range ({lo} m, {hi} m), both excluded"
+        ));
+    }
     let balls = packing_in_spatial_order(&root.join(PEER_PACKING))?;
     let model = ContactModel::HookeHistory(peer_params());
     let models = ContactModels {
@@ -325,7 +341,7 @@ pub fn peer_scene(root: &Path) -> Result<Simulation, String> {
     sim.world.insert_resource(LocalDamping(0.0));
     sim.add_plugin(DemPlugins {
         models,
-        skin: PEER_SKIN,
+        skin,
         rotation: true,
         measure_every: 1_000_000,
     });

@@ -157,6 +157,10 @@ pub enum Command {
         /// Folder for the peer scene's force history (default: out/bench).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Neighbour skin of the peer scene, m (default: LAMMPS's 3.3e-5 of `in.bench`);
+        /// a speed knob only: every skin gives the same checksum.
+        #[arg(long)]
+        skin: Option<f64>,
     },
 }
 
@@ -214,9 +218,10 @@ pub fn main() -> ExitCode {
             steps,
             warmup,
             out,
+            skin,
         } => {
             let out = out.unwrap_or_else(|| PathBuf::from("out").join("bench"));
-            bench(&scene, &threads, steps, warmup.unwrap_or(200), &out)
+            bench(&scene, &threads, steps, warmup.unwrap_or(200), &out, skin)
         }
         Command::Calibrate {
             scenario,
@@ -345,8 +350,13 @@ fn bench(
     steps: Option<u64>,
     warmup: u64,
     out: &std::path::Path,
+    skin: Option<f64>,
 ) -> ExitCode {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    if skin.is_some() && scene != "peer" {
+        eprintln!("error: --skin applies to the peer scene only (`--scene peer`)");
+        return ExitCode::from(2);
+    }
     let threads: Vec<usize> = if threads.is_empty() {
         vec![1, 2]
     } else {
@@ -358,7 +368,10 @@ fn bench(
     }
     match scene {
         "core" => {}
-        "peer" => return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out),
+        "peer" => {
+            let skin = skin.unwrap_or(crate::bench::PEER_SKIN);
+            return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out, skin);
+        }
         "paper" => return bench_paper(root, &threads, steps.unwrap_or(500)),
         _ => {
             eprintln!("error: unknown scene `{scene}`; scenes: core, peer, paper");
@@ -436,6 +449,7 @@ fn bench_peer(
     steps: u64,
     warmup: u64,
     out: &std::path::Path,
+    skin: f64,
 ) -> ExitCode {
     use crate::bench;
     for &n in threads {
@@ -447,7 +461,7 @@ fn bench_peer(
             }
         };
         let result = pool.install(|| {
-            let mut sim = bench::peer_scene(root)?;
+            let mut sim = bench::peer_scene_with_skin(root, skin)?;
             let run = bench::run_peer(&mut sim, warmup, steps)?;
             Ok::<_, String>((run, bench::system_breakdown(&mut sim)))
         });
@@ -460,6 +474,7 @@ fn bench_peer(
         };
         let p = format!("csbdem_peer_t{n}");
         println!("{p}_balls={}", run.balls);
+        println!("{p}_skin_m={skin:e}");
         println!("{p}_steps={} (after {} warm-up steps)", run.steps, warmup);
         println!("{p}_loop_s={:.4}", run.seconds);
         println!("{p}_contacts_avg={:.0}", run.contacts);

@@ -63,6 +63,43 @@ fn peer_scene_is_the_same_on_one_and_two_threads() {
     assert_eq!(a.history, b.history);
 }
 
+/// The skin is a speed knob only: with half or a third of LAMMPS's skin the list is shorter
+/// and rebuilt more often, and the run keeps its bits (a separated contact carries nothing,
+/// so a listed gap adds exact zeros).
+#[test]
+fn peer_scene_keeps_its_bits_at_any_skin() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let run = |skin: f64| {
+        let mut sim = bench::peer_scene_with_skin(root, skin).expect("the peer scene");
+        let run = bench::run_peer(&mut sim, 5, 400).expect("the run");
+        (run, sim.contact_count())
+    };
+    let (wide, wide_pairs) = run(bench::PEER_SKIN);
+    for skin in [bench::PEER_SKIN / 2.0, bench::PEER_SKIN / 3.0] {
+        let (narrow, pairs) = run(skin);
+        assert!(
+            narrow.rebuilds > wide.rebuilds,
+            "{} rebuilds",
+            narrow.rebuilds
+        );
+        assert!(
+            pairs < wide_pairs,
+            "{pairs} listed pairs against {wide_pairs}"
+        );
+        assert_eq!(narrow.checksum, wide.checksum, "skin {skin}");
+        assert_eq!(narrow.history, wide.history);
+    }
+    for bad in [0.0, -1e-5, f64::NAN, 1.0] {
+        let err = bench::peer_scene_with_skin(root, bad)
+            .err()
+            .expect("refused");
+        assert!(
+            err.contains("--skin") && err.contains("allowed range"),
+            "{err}"
+        );
+    }
+}
+
 /// The bench's per-system breakdown (`csbdem bench --scene peer` prints it after each run)
 /// names the hot systems in order, gives each a finite positive figure per listed pair, and
 /// its core figure is the sum of force, accumulation and integration.
