@@ -567,6 +567,13 @@ pub struct PaperTiming {
     pub ns_per_contact_step: f64,
     /// Checksum of the final state.
     pub checksum: u64,
+    /// Listed pairs at the end, the unit of the per-system figures.
+    pub pairs: usize,
+    /// ns per listed pair of each hot system, run alone after the timed runs (as
+    /// `csbdem bench --scene peer` prints them): where the time per ball-step grows with N.
+    pub systems: Vec<(&'static str, f64)>,
+    /// Force, accumulation and integration summed, ns per listed pair.
+    pub core: f64,
 }
 
 /// The paper's CSB scene under uniaxial loading (scenarios/uniaxial.toml at `scale`): the
@@ -626,6 +633,7 @@ pub fn paper_timings(
             let mut best = f64::INFINITY;
             let mut checksum = None;
             let (mut balls, mut contacts, mut rebuilt) = (0, 0, 0);
+            let mut last = None;
             for _ in 0..repeats {
                 let mut sim = build::simulation(s);
                 crate::sample::restore(&mut sim, &state);
@@ -654,7 +662,12 @@ pub fn paper_timings(
                     }
                     Some(_) => {}
                 }
+                last = Some(sim);
             }
+            let (pairs, systems, core) = match last.as_mut() {
+                Some(sim) => system_breakdown(sim),
+                None => (0, Vec::new(), 0.0),
+            };
             Ok(PaperTiming {
                 scale,
                 threads: n,
@@ -666,6 +679,9 @@ pub fn paper_timings(
                 ns_per_particle_step: best * 1e9 / (steps as f64 * balls.max(1) as f64),
                 ns_per_contact_step: best * 1e9 / (steps as f64 * contacts.max(1) as f64),
                 checksum: checksum.unwrap_or_default(),
+                pairs,
+                systems,
+                core,
             })
         })?;
         out.push(timing);
@@ -691,5 +707,7 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
         t.ns_per_particle_step
     );
     println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
+    println!("{prefix}_listed_pairs={} (at the end)", t.pairs);
+    print_systems(prefix, &t.systems, t.core);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }
