@@ -713,6 +713,68 @@ mod tests {
         ContactEnds { a, b }
     }
 
+    /// The cell search finds exactly the pairs a test of every pair finds, in `(a, b)`
+    /// order, whether the balls are in spatial order or shuffled (cells then hold balls on
+    /// both sides of `a`), with polydisperse radii, a stray ball far away and two walls.
+    #[test]
+    fn find_pairs_gives_the_pairs_of_a_test_of_every_pair() {
+        let mut rng = crate::rng::SimRng::seeded(3);
+        let mut balls: Vec<(DVec3, f64)> = (0..600)
+            .map(|_| {
+                let p = DVec3::new(
+                    rng.range(0.0, 1.0),
+                    rng.range(0.0, 1.0),
+                    rng.range(0.0, 1.0),
+                );
+                (p, rng.range(0.04, 0.09))
+            })
+            .collect();
+        balls.push((DVec3::splat(40.0), 0.05));
+        let walls = [
+            (
+                0,
+                WallPlane {
+                    point: DVec3::ZERO,
+                    normal: DVec3::Z,
+                },
+            ),
+            (
+                2,
+                WallPlane {
+                    point: DVec3::X,
+                    normal: -DVec3::X,
+                },
+            ),
+        ];
+        let skin = 0.01;
+        for spatial in [false, true] {
+            let set = if spatial {
+                crate::bench::spatial_order(balls.clone())
+            } else {
+                balls.clone()
+            };
+            let position: Vec<DVec3> = set.iter().map(|b| b.0).collect();
+            let radius: Vec<f64> = set.iter().map(|b| b.1).collect();
+            let mut every = Vec::new();
+            for a in 0..set.len() {
+                for b in a + 1..set.len() {
+                    let reach = radius[a] + radius[b] + skin;
+                    if (position[b] - position[a]).length_squared() < reach * reach {
+                        every.push(pair(a as u32, b as u32));
+                    }
+                }
+                for (id, plane) in &walls {
+                    if (position[a] - plane.point).dot(plane.normal) < radius[a] + skin {
+                        every.push(pair(a as u32, WALL_BIT | id));
+                    }
+                }
+            }
+            let found = find_pairs(&position, &radius, &walls, skin);
+            assert!(every.len() > 1500, "{} pairs", every.len());
+            assert!(found == every, "spatial order {spatial}");
+        }
+    }
+
     #[test]
     fn own_rows_are_marked_only_for_a_table_in_ab_order() {
         // ball 1: body 2 of row 0, body 1 of rows 1 and 2 (a wall contact last)
