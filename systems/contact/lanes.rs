@@ -3,8 +3,9 @@
 //! Each operation is one IEEE operation per lane, in the order the scalar code (glam's
 //! `DVec3`) performs it, and Rust never fuses a multiply and an add on its own. So a law
 //! written on lanes gives each contact the bits of the scalar law, while the compiler packs
-//! the lanes into vector instructions: fewer instructions per contact, the kernel's limit
-//! since the fifth session (docs/performance.md, "Sixth session").
+//! the lanes into vector instructions. In the Hooke kernel that cut the force time by a
+//! tenth although callgrind counts 2% more instructions: four contacts' chains of dependent
+//! operations run side by side (docs/performance.md, "Sixth session").
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
