@@ -680,8 +680,11 @@ fn hooke_ball_group<const ROTATION: bool>(
     let mut spring = DVec3s::from_fn(|l| out.shear[rows[l]].0);
     let f = hooke_history::force_lanes(p, &mut spring, overlap, n, v, m_eff, dt);
     let force = f.normal * n + f.tangential;
-    let torque = n.cross(f.tangential);
-    let (on_a, on_b) = ((-ra) * torque, (-rb) * torque);
+    // moments only where the scene rotates
+    let moments = ROTATION.then(|| {
+        let torque = n.cross(f.tangential);
+        ((-ra) * torque, (-rb) * torque)
+    });
     for (l, &i) in rows.iter().enumerate() {
         let state = &mut out.state[i];
         if f.sliding.get(l) {
@@ -695,7 +698,7 @@ fn hooke_ball_group<const ROTATION: bool>(
         };
         out.shear[i].0 = spring.get(l);
         out.force[i].0 = force.get(l);
-        if ROTATION {
+        if let Some((on_a, on_b)) = &moments {
             out.moments[i] = ContactMoments {
                 on_a: on_a.get(l),
                 on_b: on_b.get(l),
