@@ -18,6 +18,7 @@ use crate::systems::contact::model::{
 };
 use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::packing::box_walls;
+use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
 
 /// The shipped 33,000-ball packing (x y z r), relative to the crate root.
 pub const PEER_PACKING: &str = "assets/lammps_packing_33k.xyzr";
@@ -61,6 +62,8 @@ pub struct Timing {
     pub ns_per_contact_step: f64,
     /// Force kernel + accumulation + integration only, ns per listed pair per step.
     pub core_ns_per_pair_step: f64,
+    /// Each step set inside the timed steps, ns per ball per step ([`StepTiming`]).
+    pub in_step: Vec<(&'static str, f64)>,
     /// Per-system ns per listed pair per step: (name, value).
     pub systems: Vec<(&'static str, f64)>,
     /// Neighbour-list rebuilds during the timed steps.
@@ -143,14 +146,17 @@ fn rebuilds(sim: &Simulation) -> u64 {
 
 /// Times `steps` steps after `warmup`, then each hot system alone.
 pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timing, String> {
+    sim.add_plugin(StepTimingPlugin);
     sim.step_n(warmup).map_err(|d| d.to_string())?;
     let r0 = rebuilds(sim);
+    sim.world.resource_mut::<StepTiming>().reset();
     let t = Instant::now();
     sim.step_n(steps).map_err(|d| d.to_string())?;
     let total = t.elapsed().as_secs_f64();
     let checksum = state_checksum(&mut sim.world);
     let (contacts, pairs) = count_contacts(sim);
     let balls = sim.ball_count();
+    let in_step = sim.world.resource::<StepTiming>().ns_per_ball_step(balls);
     let mut timing = Timing {
         balls,
         contacts,
@@ -159,6 +165,7 @@ pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timin
         ns_per_contact_step: total * 1e9 / (steps as f64 * contacts.max(1) as f64),
         rebuilds: rebuilds(sim) - r0,
         checksum,
+        in_step,
         ..Default::default()
     };
     let (systems, core) = time_systems(sim, steps.clamp(1, 200), pairs);
@@ -248,6 +255,13 @@ pub fn print_systems(prefix: &str, systems: &[(&'static str, f64)], core: f64) {
     }
 }
 
+/// Prints [`StepTiming`]'s figures as `prefix_in_step_<set>_ns_per_particle_step` lines.
+pub fn print_in_step(prefix: &str, sets: &[(&'static str, f64)]) {
+    for (set, ns) in sets {
+        println!("{prefix}_in_step_{set}_ns_per_particle_step={ns:.2}");
+    }
+}
+
 /// Prints a timing as `prefix_key=value` lines.
 pub fn print(prefix: &str, t: &Timing) {
     println!("{prefix}_balls={}", t.balls);
@@ -259,6 +273,7 @@ pub fn print(prefix: &str, t: &Timing) {
     );
     println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
     print_systems(prefix, &t.systems, t.core_ns_per_pair_step);
+    print_in_step(prefix, &t.in_step);
     println!("{prefix}_rebuilds={}", t.rebuilds);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }
@@ -393,6 +408,8 @@ pub struct PeerRun {
     pub checksum: u64,
     /// The force history, every [`PEER_SAMPLE_EVERY`] steps.
     pub history: Vec<PeerSample>,
+    /// Each step set inside the timed steps, ns per ball per step ([`StepTiming`]).
+    pub in_step: Vec<(&'static str, f64)>,
 }
 
 impl PeerRun {
@@ -435,9 +452,11 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
     };
     let mut counts: Vec<usize> = Vec::new();
     let mut r0 = 0;
+    sim.add_plugin(StepTimingPlugin);
     for k in 0..=last {
         if k == warmup + 1 {
             r0 = rebuilds(sim);
+            sim.world.resource_mut::<StepTiming>().reset();
         }
         let z = sim
             .world
@@ -470,6 +489,10 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
     run.contacts = counts.iter().sum::<usize>() as f64 / counts.len().max(1) as f64;
     run.rebuilds = rebuilds(sim) - r0;
     run.checksum = state_checksum(&mut sim.world);
+    run.in_step = sim
+        .world
+        .resource::<StepTiming>()
+        .ns_per_ball_step(run.balls);
     Ok(run)
 }
 
@@ -574,6 +597,8 @@ pub struct PaperTiming {
     pub systems: Vec<(&'static str, f64)>,
     /// Force, accumulation and integration summed, ns per listed pair.
     pub core: f64,
+    /// Each step set inside the fastest run's steps, ns per ball per step ([`StepTiming`]).
+    pub in_step: Vec<(&'static str, f64)>,
 }
 
 /// The paper's CSB scene under uniaxial loading (scenarios/uniaxial.toml at `scale`): the
@@ -634,8 +659,10 @@ pub fn paper_timings(
             let mut checksum = None;
             let (mut balls, mut contacts, mut rebuilt) = (0, 0, 0);
             let mut last = None;
+            let mut in_step = Vec::new();
             for _ in 0..repeats {
                 let mut sim = build::simulation(s);
+                sim.add_plugin(StepTimingPlugin);
                 crate::sample::restore(&mut sim, &state);
                 let before = rebuilds(&sim);
                 let (stages, failure) =
@@ -643,7 +670,12 @@ pub fn paper_timings(
                 if let Some(f) = failure {
                     return Err(f.to_string());
                 }
-                best = best.min(stages.first().map(|r| r.wall_seconds).unwrap_or(0.0));
+                let seconds = stages.first().map(|r| r.wall_seconds).unwrap_or(0.0);
+                if seconds < best {
+                    best = seconds;
+                    let n = sim.ball_count();
+                    in_step = sim.world.resource::<StepTiming>().ns_per_ball_step(n);
+                }
                 let sum = state_checksum(&mut sim.world);
                 match checksum {
                     // every run ends in the state of the first, so its counts stand for all
@@ -682,6 +714,7 @@ pub fn paper_timings(
                 pairs,
                 systems,
                 core,
+                in_step,
             })
         })?;
         out.push(timing);
@@ -709,5 +742,6 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
     println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
     println!("{prefix}_listed_pairs={} (at the end)", t.pairs);
     print_systems(prefix, &t.systems, t.core);
+    print_in_step(prefix, &t.in_step);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }

@@ -45,7 +45,27 @@ impl StepSystems {
         StepSystems::Statistics,
         StepSystems::Output,
     ];
+
+    /// A short snake-case name, for figure keys (`contact_forces`).
+    pub fn key(&self) -> &'static str {
+        match self {
+            StepSystems::ResetForces => "reset_forces",
+            StepSystems::BroadPhase => "broad_phase",
+            StepSystems::ContactForces => "contact_forces",
+            StepSystems::Accumulate => "accumulate",
+            StepSystems::Loading => "loading",
+            StepSystems::Integrate => "integrate",
+            StepSystems::Statistics => "statistics",
+            StepSystems::Output => "output",
+        }
+    }
 }
+
+/// The point between two step sets: boundary `i` runs after set `ORDER[i - 1]` (none for
+/// 0, the step's start) and before set `ORDER[i]` (none for `ORDER.len()`, its end). Probes
+/// such as [`crate::systems::step_timing`] sit there, outside every set.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct StepBoundary(pub usize);
 
 /// Label of the one step schedule.
 #[derive(ScheduleLabel, Debug, Clone, PartialEq, Eq, Hash)]
@@ -152,6 +172,30 @@ impl Simulation {
         set: StepSystems,
         systems: impl bevy_ecs::schedule::IntoScheduleConfigs<bevy_ecs::system::ScheduleSystem, M>,
     ) -> &mut Self {
+        self.schedule.add_systems(systems.in_set(set));
+        self
+    }
+
+    /// Adds systems at a [`StepBoundary`], `0..=StepSystems::ORDER.len()`; a larger
+    /// boundary is a programming error and panics.
+    pub fn add_boundary_systems<M>(
+        &mut self,
+        boundary: usize,
+        systems: impl bevy_ecs::schedule::IntoScheduleConfigs<bevy_ecs::system::ScheduleSystem, M>,
+    ) -> &mut Self {
+        let order = StepSystems::ORDER;
+        assert!(
+            boundary <= order.len(),
+            "step boundary {boundary} > {}",
+            order.len()
+        );
+        let set = StepBoundary(boundary);
+        if let Some(before) = boundary.checked_sub(1).map(|i| order[i]) {
+            self.schedule.configure_sets(set.after(before));
+        }
+        if let Some(&after) = order.get(boundary) {
+            self.schedule.configure_sets(set.before(after));
+        }
         self.schedule.add_systems(systems.in_set(set));
         self
     }

@@ -13,6 +13,7 @@ pub mod output;
 pub mod packing;
 pub mod servo;
 pub mod statistics;
+pub mod step_timing;
 pub mod watchdog;
 
 use bevy_ecs::prelude::*;

@@ -9,6 +9,7 @@ use csbdem::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStep
 use csbdem::systems::DemPlugins;
 use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
 use csbdem::systems::contact::stiffness::StiffnessRule;
+use csbdem::systems::step_timing::{StepTiming, StepTimingPlugin};
 use csbdem::{BallSpec, Plugin, Simulation, StepSystems, WallSpec};
 
 fn linear(stiffness: StiffnessRule, friction: f64) -> ContactModels {
@@ -148,6 +149,11 @@ fn broadphase_contacts_get_deformability_stiffness() {
 
 /// A jittered lattice of balls in a box of six walls, settling under gravity with friction.
 fn settling_box(threads: usize) -> Vec<(u32, [u64; 3], [u64; 3])> {
+    settling_box_timed(threads, false)
+}
+
+/// The settling box, with the step-set probes of `StepTimingPlugin` when `timed`.
+fn settling_box_timed(threads: usize, timed: bool) -> Vec<(u32, [u64; 3], [u64; 3])> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -208,7 +214,13 @@ fn settling_box(threads: usize) -> Vec<(u32, [u64; 3], [u64; 3])> {
             }
         }
         sim.spawn_balls(balls);
+        if timed {
+            sim.add_plugin(StepTimingPlugin);
+        }
         sim.step_n(600).unwrap();
+        if timed {
+            assert_eq!(sim.world.resource::<StepTiming>().steps, 600);
+        }
         let mut q = sim.world.query::<(&BallId, &Position, &AngularVelocity)>();
         let mut out: Vec<_> = q
             .iter(&sim.world)
@@ -274,4 +286,72 @@ fn a_custom_statistic_plugin_runs_in_a_scenario_scene() {
         "before the collision both balls move at 0.1 m/s: {v}"
     );
     assert!(sim.has_plugin("max_speed"));
+}
+
+#[test]
+fn step_timing_keeps_the_bits() {
+    assert_eq!(settling_box_timed(2, true), settling_box(2));
+}
+
+/// A plugin that spends 2 ms in the `Loading` set of every step.
+struct SlowLoadingPlugin;
+
+impl Plugin for SlowLoadingPlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.add_systems(StepSystems::Loading, || {
+            std::thread::sleep(std::time::Duration::from_millis(2))
+        });
+    }
+    fn name(&self) -> &'static str {
+        "slow_loading"
+    }
+}
+
+#[test]
+fn step_timing_charges_each_set_its_own_time() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_elastic.toml");
+    let loaded = csbdem::scenario::load(&path, &[]).unwrap();
+    let mut sim = csbdem::scenario::build::simulation(&loaded.scenario);
+    sim.add_plugin(SlowLoadingPlugin)
+        .add_plugin(StepTimingPlugin);
+    csbdem::scenario::build::apply_stage_start(&mut sim, &loaded.scenario, 0).unwrap();
+    let start = std::time::Instant::now();
+    sim.step_n(5).unwrap();
+    let elapsed = start.elapsed().as_secs_f64();
+    let t = sim.world.resource::<StepTiming>().clone();
+    assert_eq!(t.steps, 5);
+    let loading = StepSystems::ORDER
+        .iter()
+        .position(|s| *s == StepSystems::Loading)
+        .unwrap();
+    let others: f64 = (t.seconds.iter().sum::<f64>()) - t.seconds[loading];
+    assert!(
+        t.seconds[loading] >= 0.010,
+        "5 sleeps of 2 ms: {:?}",
+        t.seconds
+    );
+    assert!(
+        others < t.seconds[loading],
+        "two balls cost less: {:?}",
+        t.seconds
+    );
+    assert!(
+        t.seconds.iter().sum::<f64>() <= elapsed,
+        "{:?} > {elapsed}",
+        t.seconds
+    );
+    let per = t.ns_per_ball_step(2);
+    assert_eq!(per.len(), StepSystems::ORDER.len());
+    assert_eq!(per[loading].0, "loading");
+    assert!((per[loading].1 - t.seconds[loading] * 1e9 / 10.0).abs() < 1e-6 * per[loading].1);
+    sim.world.resource_mut::<StepTiming>().reset();
+    assert!(
+        sim.world
+            .resource::<StepTiming>()
+            .ns_per_ball_step(2)
+            .is_empty()
+    );
+    sim.step_n(1).unwrap();
+    assert_eq!(sim.world.resource::<StepTiming>().steps, 1);
 }

@@ -1,0 +1,77 @@
+//! Wall-clock time of each step set inside the running step, as YADE's `timing.stats()`
+//! gives it per engine.
+//!
+//! `csbdem bench` also times each hot system alone, over and over on the same state. Inside
+//! a step the systems take turns with the caches, so a system can cost more there than
+//! alone: at 113,000 balls and one thread the integration cost twice its figure alone
+//! (docs/performance.md, "Seventh session"). Probes at the [`StepBoundary`]s read the
+//! clock between sets; they touch no component, so a timed run keeps its bits.
+//!
+//! [`StepBoundary`]: crate::simulation::StepBoundary
+
+use std::time::Instant;
+
+use bevy_ecs::prelude::*;
+
+use crate::simulation::{Plugin, Simulation, StepSystems};
+
+/// Seconds spent in each step set since the last [`StepTiming::reset`].
+#[derive(Resource, Clone, Debug, Default)]
+pub struct StepTiming {
+    /// Seconds in each set, in [`StepSystems::ORDER`].
+    pub seconds: [f64; StepSystems::ORDER.len()],
+    /// Whole steps timed.
+    pub steps: u64,
+    /// When the last probe ran in the current step (`None` between steps).
+    mark: Option<Instant>,
+}
+
+impl StepTiming {
+    /// Starts over, for example after warm-up steps.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Each set's time in ns per ball per step, named by [`StepSystems::key`]; empty when no
+    /// step or ball was timed.
+    pub fn ns_per_ball_step(&self, balls: usize) -> Vec<(&'static str, f64)> {
+        if self.steps == 0 || balls == 0 {
+            return Vec::new();
+        }
+        let per = 1e9 / (self.steps as f64 * balls as f64);
+        StepSystems::ORDER
+            .iter()
+            .zip(self.seconds)
+            .map(|(set, s)| (set.key(), s * per))
+            .collect()
+    }
+
+    /// The probe at boundary `i`: charges the time since the last probe to set `i - 1`.
+    fn lap(&mut self, boundary: usize) {
+        let now = Instant::now();
+        if let (Some(set), Some(mark)) = (boundary.checked_sub(1), self.mark) {
+            self.seconds[set] += (now - mark).as_secs_f64();
+        }
+        if boundary == StepSystems::ORDER.len() {
+            self.steps += u64::from(self.mark.is_some());
+            self.mark = None;
+        } else {
+            self.mark = Some(now);
+        }
+    }
+}
+
+/// Adds the probes and the [`StepTiming`] resource.
+pub struct StepTimingPlugin;
+
+impl Plugin for StepTimingPlugin {
+    fn build(&self, sim: &mut Simulation) {
+        sim.world.init_resource::<StepTiming>();
+        for boundary in 0..=StepSystems::ORDER.len() {
+            sim.add_boundary_systems(boundary, move |mut t: ResMut<StepTiming>| t.lap(boundary));
+        }
+    }
+    fn name(&self) -> &'static str {
+        "step_timing"
+    }
+}
