@@ -88,6 +88,9 @@ pub enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Time each step set and write the seconds to summary.json (`step_seconds`).
+        #[arg(long)]
+        timing: bool,
     },
     /// Run a scenario over a grid of parameter values (one folder per point, sweep.csv).
     Sweep {
@@ -254,6 +257,7 @@ pub fn main() -> ExitCode {
             force,
             threads,
             quiet,
+            timing,
         } => {
             if threads == Some(0) {
                 eprintln!("error: --threads must be at least 1");
@@ -288,6 +292,7 @@ pub fn main() -> ExitCode {
                 out_dir: out_dir.clone(),
                 threads,
                 quiet,
+                timing,
             };
             let result = match &loaded {
                 Some(l) => runner::run(l, &opts),

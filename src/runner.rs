@@ -22,7 +22,8 @@ use crate::checkpoint::{self, Checkpoint};
 use crate::components::*;
 use crate::resources::{Diagnosis, SimClock, TimeStep};
 use crate::scenario::{LoadedScenario, Scenario, ScenarioError, TableKind, Until, build};
-use crate::simulation::Simulation;
+use crate::simulation::{Simulation, StepSystems};
+use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
 use crate::systems::output::recorders::Recorders;
 use crate::systems::output::report::Report;
 use crate::systems::output::{atomic, figures};
@@ -39,6 +40,9 @@ pub struct RunOptions {
     pub threads: Option<usize>,
     /// No progress bar.
     pub quiet: bool,
+    /// Time each step set ([`StepTimingPlugin`]) and write the seconds to summary.json as
+    /// `step_seconds`, as YADE's `timing.stats()` does per engine.
+    pub timing: bool,
 }
 
 /// Why a run could not complete.
@@ -160,7 +164,10 @@ pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError
     }
     let threads = pool.current_num_threads();
     pool.install(|| {
-        let sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
+        let mut sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
+        if opts.timing {
+            sim.add_plugin(StepTimingPlugin);
+        }
         execute(sim, loaded, opts, threads, RunPosition::default(), &[])
     })
 }
@@ -181,6 +188,10 @@ pub fn resume(opts: &RunOptions) -> Result<Value, RunError> {
         let mut sim = build::simulation(&empty);
         ck.restore_into(&mut sim)
             .map_err(|e| RunError::Checkpoint(format!("{}: {e}", path.display())))?;
+        if opts.timing {
+            // the steps of this process only: a checkpoint does not keep wall times
+            sim.add_plugin(StepTimingPlugin);
+        }
         execute(sim, &loaded, opts, threads, ck.position, &ck.stages)
     })
 }
@@ -626,6 +637,15 @@ fn summary(
         json!(started.elapsed().as_secs_f64()),
     );
     out.insert("threads".into(), json!(threads));
+    if let Some(t) = sim.world.get_resource::<StepTiming>() {
+        let sets: Map<String, Value> = StepSystems::ORDER
+            .iter()
+            .zip(t.seconds)
+            .map(|(set, s)| (set.key().to_string(), json!(s)))
+            .collect();
+        out.insert("step_seconds".into(), Value::Object(sets));
+        out.insert("timed_steps".into(), json!(t.steps));
+    }
     out.insert("plugins".into(), json!(sim.plugins()));
     out.insert(
         "unbalanced_force_ratio".into(),

@@ -141,6 +141,7 @@ pub fn run(
                         out_dir: points[i].dir.clone(),
                         threads: Some(threads_per_run),
                         quiet: true,
+                        timing: false,
                     };
                     if !quiet {
                         eprintln!("sweep: point {i} {:?}", points[i].assignments);

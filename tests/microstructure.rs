@@ -271,9 +271,11 @@ fn a_run_writes_the_tables_charts_and_summary() {
             out_dir: dir.clone(),
             threads: Some(1),
             quiet: true,
+            timing: false,
         },
     )
     .unwrap();
+    assert!(summary.get("step_seconds").is_none(), "timing is opt-in");
     for f in [
         "fabric.csv",
         "rose.csv",
@@ -323,6 +325,34 @@ fn a_run_writes_the_tables_charts_and_summary() {
             .len(),
         3
     );
+}
+
+#[test]
+fn a_timed_run_writes_the_seconds_of_each_step_set() {
+    let dir = scratch("timed");
+    let loaded = LoadedScenario {
+        scenario: scene(),
+        path: PathBuf::from("micro_test.toml"),
+    };
+    let options = RunOptions {
+        out_dir: dir.clone(),
+        threads: Some(1),
+        quiet: true,
+        timing: true,
+    };
+    let summary = run(&loaded, &options).unwrap();
+    let sets = summary["step_seconds"].as_object().unwrap();
+    let keys: Vec<&str> = sets.keys().map(|k| k.as_str()).collect();
+    for key in ["reset_forces", "broad_phase", "contact_forces", "integrate", "output"] {
+        assert!(keys.contains(&key), "{key} missing from {keys:?}");
+    }
+    assert_eq!(sets.len(), csbdem::StepSystems::ORDER.len());
+    let total: f64 = sets.values().map(|v| v.as_f64().unwrap()).sum();
+    assert!(total > 0.0 && total <= summary["wall_seconds"].as_f64().unwrap());
+    assert!(sets["contact_forces"].as_f64().unwrap() > 0.0);
+    assert_eq!(summary["timed_steps"], summary["steps"]);
+    let written = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    assert!(written.contains("\"step_seconds\""));
 }
 
 #[test]
