@@ -23,12 +23,12 @@ use crate::components::*;
 use crate::resources::{Diagnosis, SimClock, TimeStep};
 use crate::scenario::{LoadedScenario, Scenario, ScenarioError, TableKind, Until, build};
 use crate::simulation::{Simulation, StepSystems};
-use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
 use crate::systems::output::recorders::Recorders;
 use crate::systems::output::report::Report;
 use crate::systems::output::{atomic, figures};
 use crate::systems::packing::RadiusGrowth;
 use crate::systems::statistics::{Measurements, measure};
+use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
 use crate::table::single_chunk;
 
 /// Where and how to run.

@@ -6,7 +6,7 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::broadphase::ContactAdjacency;
+use super::broadphase::{BallRun, ContactAdjacency};
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::ModelFeatures;
@@ -38,9 +38,15 @@ pub fn reset_forces(
 }
 
 /// Adds contact forces (and moments, with rotation) onto balls and walls (set `Accumulate`).
+///
+/// In a table in `(a, b)` order, each [`BallRun`] is one task. Its interior balls take their
+/// rows' forces as the rows come, in row order: one pass over the run's rows, which a
+/// ball's gathered list would visit in the same order, so the sums are the same bits. The
+/// run's first balls, which rows of the run before can touch, gather their lists
+/// ([`gathered`]). Tables in another order gather every ball.
 pub fn accumulate_forces(
     mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
-    contacts: Query<(&ContactForce, &ContactMoments), With<Contact>>,
+    contacts: Query<(&ContactEnds, &ContactForce, &ContactMoments), With<Contact>>,
     mut walls: Query<(&WallId, &mut WallForce), With<Wall>>,
     adjacency: Res<ContactAdjacency>,
     features: Res<ModelFeatures>,
@@ -48,7 +54,7 @@ pub fn accumulate_forces(
     let Ok(contact_chunks) = contacts.contiguous_iter() else {
         return;
     };
-    let Some((cforce, cmoment)) = single_chunk(contact_chunks, "contacts") else {
+    let Some((ends, cforce, cmoment)) = single_chunk(contact_chunks, "contacts") else {
         return;
     };
     let Ok(ball_chunks) = balls.contiguous_iter_mut() else {
@@ -64,70 +70,264 @@ pub fn accumulate_forces(
         return; // no rebuild yet: no contacts
     }
     let rotation = features.rotation;
-    (
-        force.par_chunks_mut(ROWS_PER_TASK),
-        torque.par_chunks_mut(ROWS_PER_TASK),
-    )
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(c, (fchunk, tchunk))| {
-            let base = c * ROWS_PER_TASK;
-            for k in 0..fchunk.len() {
-                let i = base + k;
-                let mut f = DVec3::ZERO;
-                let mut t = DVec3::ZERO;
-                let (start, end) = (adj.offsets[i] as usize, adj.offsets[i + 1] as usize);
-                if let Some(&own) = adj.own_first.get(i) {
-                    // a table in (a, b) order: the list is the body-2 entries, then the
-                    // ball's own rows, read here as one run of the table; the list's order,
-                    // so the same sums
-                    let own = own as usize;
-                    for &entry in &adj.entries[start..own] {
-                        let row = (entry >> 1) as usize;
-                        f += cforce[row].0;
-                        if rotation {
-                            t += cmoment[row].on_b;
-                        }
-                    }
-                    if own < end {
-                        let first = (adj.entries[own] >> 1) as usize;
-                        let rows = first..first + (end - own);
-                        for (cf, cm) in cforce[rows.clone()].iter().zip(&cmoment[rows]) {
-                            f -= cf.0;
-                            if rotation {
-                                t += cm.on_a;
-                            }
-                        }
-                    }
-                } else {
-                    for &entry in &adj.entries[start..end] {
-                        let row = (entry >> 1) as usize;
-                        if entry & 1 == 0 {
-                            f -= cforce[row].0;
-                            if rotation {
-                                t += cmoment[row].on_a;
-                            }
-                        } else {
-                            f += cforce[row].0;
-                            if rotation {
-                                t += cmoment[row].on_b;
-                            }
-                        }
-                    }
-                }
-                fchunk[k].0 += f;
+    let outputs = ContactOutputs {
+        ends,
+        force: cforce,
+        moments: cmoment,
+    };
+    let length = adj.run_length;
+    if length > 0 && adj.runs.len() == force.len().div_ceil(length) {
+        (force.par_chunks_mut(length), torque.par_chunks_mut(length))
+            .into_par_iter()
+            .zip(adj.runs.par_iter())
+            .enumerate()
+            .for_each(|(k, ((fchunk, tchunk), run))| {
+                let base = k * length;
                 if rotation {
-                    tchunk[k].0 += t;
+                    accumulate_run::<true>(adj, &outputs, run, base, fchunk, tchunk);
+                } else {
+                    accumulate_run::<false>(adj, &outputs, run, base, fchunk, tchunk);
                 }
-            }
-        });
+            });
+    } else {
+        (
+            force.par_chunks_mut(ROWS_PER_TASK),
+            torque.par_chunks_mut(ROWS_PER_TASK),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(c, (fchunk, tchunk))| {
+                let base = c * ROWS_PER_TASK;
+                for (k, (f, t)) in fchunk.iter_mut().zip(tchunk).enumerate() {
+                    let (fi, ti) = gathered(adj, &outputs, base + k, rotation);
+                    f.0 += fi;
+                    if rotation {
+                        t.0 += ti;
+                    }
+                }
+            });
+    }
     for (id, mut wf) in walls.iter_mut() {
         if let Some(rows) = adj.wall_contacts.get(id.0 as usize) {
             let mut sum = DVec3::ZERO;
             for &r in rows {
-                sum += cforce[r as usize].0;
+                sum += outputs.force[r as usize].0;
             }
             wf.0 += sum;
+        }
+    }
+}
+
+/// The contact columns accumulation reads.
+struct ContactOutputs<'a> {
+    ends: &'a [ContactEnds],
+    force: &'a [ContactForce],
+    moments: &'a [ContactMoments],
+}
+
+/// One [`BallRun`] whose balls start at row `base`: its rows in row order onto its
+/// interior balls, then the lists of the balls before `run.interior`.
+fn accumulate_run<const ROTATION: bool>(
+    adj: &ContactAdjacency,
+    c: &ContactOutputs,
+    run: &BallRun,
+    base: usize,
+    force: &mut [Force],
+    torque: &mut [Torque],
+) {
+    let rows = run.rows_start as usize..run.rows_end as usize;
+    let interior = run.interior as usize;
+    let end = base + force.len();
+    for ((e, cf), cm) in c.ends[rows.clone()]
+        .iter()
+        .zip(&c.force[rows.clone()])
+        .zip(&c.moments[rows])
+    {
+        let a = e.a as usize;
+        if a >= interior {
+            force[a - base].0 -= cf.0;
+            if ROTATION {
+                torque[a - base].0 += cm.on_a;
+            }
+        }
+        let b = e.b as usize;
+        // a wall's `b` has the top bit set, so it is never below `end`
+        if b >= interior && b < end {
+            force[b - base].0 += cf.0;
+            if ROTATION {
+                torque[b - base].0 += cm.on_b;
+            }
+        }
+    }
+    for i in base..interior.min(end) {
+        let (f, t) = gathered(adj, c, i, ROTATION);
+        force[i - base].0 += f;
+        if ROTATION {
+            torque[i - base].0 += t;
+        }
+    }
+}
+
+/// Ball `i`'s force and moment sums over its list, in list order.
+#[inline]
+fn gathered(
+    adj: &ContactAdjacency,
+    c: &ContactOutputs,
+    i: usize,
+    rotation: bool,
+) -> (DVec3, DVec3) {
+    let (cforce, cmoment) = (c.force, c.moments);
+    let mut f = DVec3::ZERO;
+    let mut t = DVec3::ZERO;
+    let (start, end) = (adj.offsets[i] as usize, adj.offsets[i + 1] as usize);
+    if let Some(&own) = adj.own_first.get(i) {
+        // a table in (a, b) order: the list is the body-2 entries, then the ball's own
+        // rows, read here as one run of the table; the list's order, so the same sums
+        let own = own as usize;
+        for &entry in &adj.entries[start..own] {
+            let row = (entry >> 1) as usize;
+            f += cforce[row].0;
+            if rotation {
+                t += cmoment[row].on_b;
+            }
+        }
+        if own < end {
+            let first = (adj.entries[own] >> 1) as usize;
+            let rows = first..first + (end - own);
+            for (cf, cm) in cforce[rows.clone()].iter().zip(&cmoment[rows]) {
+                f -= cf.0;
+                if rotation {
+                    t += cm.on_a;
+                }
+            }
+        }
+    } else {
+        for &entry in &adj.entries[start..end] {
+            let row = (entry >> 1) as usize;
+            if entry & 1 == 0 {
+                f -= cforce[row].0;
+                if rotation {
+                    t += cmoment[row].on_a;
+                }
+            } else {
+                f += cforce[row].0;
+                if rotation {
+                    t += cmoment[row].on_b;
+                }
+            }
+        }
+    }
+    (f, t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::systems::broadphase::build_adjacency_in_runs;
+
+    /// A small linear congruential generator: tests need varied numbers, not good ones.
+    struct Lcg(u64);
+
+    impl Lcg {
+        fn next(&mut self) -> u64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            self.0 >> 11
+        }
+        /// A value whose magnitude spans six decades, so that the order of a sum shows.
+        fn value(&mut self) -> f64 {
+            let m = (self.next() % 1000) as f64 / 1000.0 - 0.5;
+            m * 10f64.powi((self.next() % 7) as i32 - 3)
+        }
+        fn vector(&mut self) -> DVec3 {
+            DVec3::new(self.value(), self.value(), self.value())
+        }
+    }
+
+    /// A table in `(a, b)` order: each ball touches up to three balls at most `reach` rows
+    /// above it, and now and then a wall (whose rows sort last).
+    fn table(n: usize, reach: usize, rng: &mut Lcg) -> Vec<ContactEnds> {
+        let mut ends = Vec::new();
+        for a in 0..n as u32 {
+            let mut bs: Vec<u32> = (0..3)
+                .map(|_| a + 1 + (rng.next() % reach as u64) as u32)
+                .filter(|&b| (b as usize) < n)
+                .collect();
+            bs.sort_unstable();
+            bs.dedup();
+            ends.extend(bs.into_iter().map(|b| ContactEnds { a, b }));
+            if rng.next().is_multiple_of(5) {
+                ends.push(ContactEnds { a, b: WALL_BIT });
+            }
+        }
+        ends
+    }
+
+    fn bits(v: DVec3) -> [u64; 3] {
+        [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()]
+    }
+
+    #[test]
+    fn runs_give_the_bits_of_the_gathered_lists() {
+        let mut rng = Lcg(7);
+        for (n, reach, run_length) in [(200, 7, 16), (200, 40, 16), (50, 3, 1), (64, 10, 64)] {
+            let ends = table(n, reach, &mut rng);
+            let force: Vec<ContactForce> =
+                ends.iter().map(|_| ContactForce(rng.vector())).collect();
+            let moments: Vec<ContactMoments> = ends
+                .iter()
+                .map(|_| ContactMoments {
+                    on_a: rng.vector(),
+                    on_b: rng.vector(),
+                })
+                .collect();
+            let adj = build_adjacency_in_runs(n, &ends, &[], run_length);
+            assert_eq!(adj.runs.len(), n.div_ceil(run_length));
+            let scattered: usize = adj
+                .runs
+                .iter()
+                .enumerate()
+                .map(|(k, r)| ((k + 1) * run_length).min(n) - r.interior as usize)
+                .sum();
+            if reach < run_length {
+                assert!(
+                    scattered > n / 2,
+                    "most balls are interior: {scattered} of {n}"
+                );
+            }
+            let c = ContactOutputs {
+                ends: &ends,
+                force: &force,
+                moments: &moments,
+            };
+            for rotation in [false, true] {
+                let mut f = vec![Force::default(); n];
+                let mut t = vec![Torque::default(); n];
+                for (k, (run, (fc, tc))) in adj
+                    .runs
+                    .iter()
+                    .zip(f.chunks_mut(run_length).zip(t.chunks_mut(run_length)))
+                    .enumerate()
+                {
+                    if rotation {
+                        accumulate_run::<true>(&adj, &c, run, k * run_length, fc, tc);
+                    } else {
+                        accumulate_run::<false>(&adj, &c, run, k * run_length, fc, tc);
+                    }
+                }
+                for i in 0..n {
+                    let (gf, gt) = gathered(&adj, &c, i, rotation);
+                    assert_eq!(bits(f[i].0), bits(DVec3::ZERO + gf), "force of ball {i}");
+                    let want = if rotation {
+                        DVec3::ZERO + gt
+                    } else {
+                        DVec3::ZERO
+                    };
+                    assert_eq!(bits(t[i].0), bits(want), "torque of ball {i}");
+                }
+            }
         }
     }
 }

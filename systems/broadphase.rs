@@ -58,6 +58,29 @@ pub struct ContactAdjacency {
     pub own_first: Vec<u32>,
     /// For each wall id, the rows of its contacts.
     pub wall_contacts: Vec<Vec<u32>>,
+    /// With `own_first`: one [`BallRun`] per `run_length` balls, in order. Empty otherwise.
+    pub runs: Vec<BallRun>,
+    /// Balls per run: [`BALLS_PER_RUN`] (tests use fewer).
+    pub run_length: usize,
+}
+
+/// Balls per [`BallRun`]: large against the spread of a ball's neighbours in the ball order
+/// (about one layer of cells), so that most balls of a run are interior.
+pub const BALLS_PER_RUN: usize = 16_384;
+
+/// Where one run of `run_length` balls (`k * run_length..`) finds its contacts in a
+/// table in `(a, b)` order. Its balls' own rows are `rows_start..rows_end`. A ball at or above
+/// `interior` has every one of its rows in that range (no lower ball of an earlier run
+/// touches it), so accumulation can add those rows' forces to it in row order, which is the
+/// order of its gathered list: the same sums.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BallRun {
+    /// First own row of the run's balls.
+    pub rows_start: u32,
+    /// One past the last.
+    pub rows_end: u32,
+    /// First ball (a table row) that no earlier run's contact touches.
+    pub interior: u32,
 }
 
 /// Adds the neighbour list, the rebuild, and time-step evaluation.
@@ -617,6 +640,17 @@ pub fn build_adjacency(
     ends: &[ContactEnds],
     walls: &[(u32, WallPlane)],
 ) -> ContactAdjacency {
+    build_adjacency_in_runs(n, ends, walls, BALLS_PER_RUN)
+}
+
+/// [`build_adjacency`] with runs of `run_length` balls (at least one).
+pub fn build_adjacency_in_runs(
+    n: usize,
+    ends: &[ContactEnds],
+    walls: &[(u32, WallPlane)],
+    run_length: usize,
+) -> ContactAdjacency {
+    let run_length = run_length.max(1);
     let mut offsets = vec![0u32; n + 1];
     for e in ends {
         offsets[e.a as usize + 1] += 1;
@@ -648,7 +682,7 @@ pub fn build_adjacency(
     // own, and its own rows are consecutive
     let ordered =
         ends.windows(2).all(|w| w[0].a <= w[1].a) && ends.iter().all(|e| e.is_wall() || e.a < e.b);
-    let own_first = if ordered {
+    let own_first: Vec<u32> = if ordered {
         let mut own = vec![0u32; n];
         for e in ends {
             own[e.a as usize] += 1;
@@ -657,12 +691,44 @@ pub fn build_adjacency(
     } else {
         Vec::new()
     };
+    let runs = if ordered {
+        ball_runs(n, ends, run_length)
+    } else {
+        Vec::new()
+    };
     ContactAdjacency {
         offsets,
         entries,
         own_first,
         wall_contacts,
+        runs,
+        run_length,
     }
+}
+
+/// The [`BallRun`]s of a table in `(a, b)` order with `a < b`.
+fn ball_runs(n: usize, ends: &[ContactEnds], run_length: usize) -> Vec<BallRun> {
+    let mut runs = Vec::with_capacity(n.div_ceil(run_length));
+    let mut row = 0;
+    // the highest ball any row before `row` touches, plus one
+    let mut reach = 0u32;
+    for start in (0..n).step_by(run_length) {
+        let end = (start + run_length).min(n) as u32;
+        let rows_start = row as u32;
+        let interior = reach.max(start as u32).min(end);
+        while row < ends.len() && ends[row].a < end {
+            if !ends[row].is_wall() {
+                reach = reach.max(ends[row].b + 1);
+            }
+            row += 1;
+        }
+        runs.push(BallRun {
+            rows_start,
+            rows_end: row as u32,
+            interior,
+        });
+    }
+    runs
 }
 
 /// `min sqrt(m / k)` over free balls, `k` the summed normal stiffness of the ball's listed

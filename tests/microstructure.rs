@@ -343,7 +343,13 @@ fn a_timed_run_writes_the_seconds_of_each_step_set() {
     let summary = run(&loaded, &options).unwrap();
     let sets = summary["step_seconds"].as_object().unwrap();
     let keys: Vec<&str> = sets.keys().map(|k| k.as_str()).collect();
-    for key in ["reset_forces", "broad_phase", "contact_forces", "integrate", "output"] {
+    for key in [
+        "reset_forces",
+        "broad_phase",
+        "contact_forces",
+        "integrate",
+        "output",
+    ] {
         assert!(keys.contains(&key), "{key} missing from {keys:?}");
     }
     assert_eq!(sets.len(), csbdem::StepSystems::ORDER.len());
