@@ -285,12 +285,7 @@ mod tests {
                 .collect();
             let adj = build_adjacency_in_runs(n, &ends, &[], run_length);
             assert_eq!(adj.runs.len(), n.div_ceil(run_length));
-            let scattered: usize = adj
-                .runs
-                .iter()
-                .enumerate()
-                .map(|(k, r)| ((k + 1) * run_length).min(n) - r.interior as usize)
-                .sum();
+            let scattered = adj.interior_balls();
             if reach < run_length {
                 assert!(
                     scattered > n / 2,

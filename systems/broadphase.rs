@@ -60,8 +60,21 @@ pub struct ContactAdjacency {
     pub wall_contacts: Vec<Vec<u32>>,
     /// With `own_first`: one [`BallRun`] per `run_length` balls, in order. Empty otherwise.
     pub runs: Vec<BallRun>,
-    /// Balls per run: [`BALLS_PER_RUN`] (tests use fewer).
+    /// Balls per run: [`BALLS_PER_RUN`] ([`build_adjacency`]; tests use fewer).
     pub run_length: usize,
+}
+
+impl ContactAdjacency {
+    /// Balls whose run adds their rows' forces to them in row order (none without runs).
+    pub fn interior_balls(&self) -> usize {
+        let n = self.offsets.len().saturating_sub(1);
+        let ends = (1..=self.runs.len()).map(|k| (k * self.run_length).min(n));
+        self.runs
+            .iter()
+            .zip(ends)
+            .map(|(r, end)| end.saturating_sub(r.interior as usize))
+            .sum()
+    }
 }
 
 /// Balls per [`BallRun`]: large against the spread of a ball's neighbours in the ball order
@@ -634,13 +647,23 @@ impl RowMoves {
     }
 }
 
-/// Builds the per-ball and per-wall contact lists.
+/// Builds the per-ball and per-wall contact lists, in runs of [`BALLS_PER_RUN`] balls. With
+/// fewer runs than worker threads, or when fewer than three balls in four are interior, the
+/// runs are dropped and accumulation gathers every ball in small tasks, as before runs:
+/// with two threads, a 4,167-ball sample cut into two runs of 2,084 accumulated in 20.6-25.1
+/// ns per ball-step against 16.6 by gathering (docs/performance.md, "Seventh session"). The
+/// sums do not depend on the runs, so neither do the results.
 pub fn build_adjacency(
     n: usize,
     ends: &[ContactEnds],
     walls: &[(u32, WallPlane)],
 ) -> ContactAdjacency {
-    build_adjacency_in_runs(n, ends, walls, BALLS_PER_RUN)
+    let mut adjacency = build_adjacency_in_runs(n, ends, walls, BALLS_PER_RUN);
+    let threads = rayon::current_num_threads();
+    if adjacency.runs.len() < threads || adjacency.interior_balls() * 4 < n * 3 {
+        adjacency.runs.clear();
+    }
+    adjacency
 }
 
 /// [`build_adjacency`] with runs of `run_length` balls (at least one).
