@@ -1,6 +1,8 @@
-//! Force accumulation: each ball gathers the forces of its contacts in a fixed order
-//! (the adjacency built at the last rebuild), in parallel over balls and without atomics,
-//! so the sums are the same bits on any number of threads. Walls sum their contacts too.
+//! Force accumulation: each ball sums the forces of its contacts in a fixed order (its list
+//! in the adjacency built at the last rebuild), in parallel and without atomics, so the sums
+//! are the same bits on any number of threads. In a table in `(a, b)` order most balls take
+//! their rows' forces in one pass over their run's rows, which visits each list in its own
+//! order ([`BallRun`]); the others gather their lists. Walls sum their contacts too.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
