@@ -25,7 +25,7 @@ pub struct BatchArgs {
     /// Fixed overrides applied to every run (calibrate keeps them in calibrated.toml).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Output folder (default: out/<scenario name>_sweep, _calibration or _speed_error).
+    /// Output folder (default: `out/<scenario name>_sweep`, `_calibration` or `_speed_error`).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Runs at once (default: the number of cores).
@@ -68,7 +68,7 @@ pub enum Command {
         /// The scenario (TOML).
         #[arg(required_unless_present = "resume")]
         scenario: Option<PathBuf>,
-        /// Output folder (default: out/<scenario name>).
+        /// Output folder (default: `out/<scenario name>`).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override a scenario key, e.g. `--set contact.ball_ball.rsc=0.2` (repeatable).

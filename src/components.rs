@@ -151,7 +151,7 @@ impl ContactEnds {
     }
 }
 
-/// Which contact-model slot of [`crate::resources::ContactModels`] a contact uses.
+/// Which contact-model slot of [`crate::systems::contact::model::ContactModels`] a contact uses.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[repr(u8)]
 pub enum ContactGroup {

@@ -45,7 +45,7 @@ pub fn reset_forces(
 /// rows' forces as the rows come, in row order: one pass over the run's rows, which a
 /// ball's gathered list would visit in the same order, so the sums are the same bits. The
 /// run's first balls, which rows of the run before can touch, gather their lists
-/// ([`gathered`]). Tables in another order gather every ball.
+/// (`gathered`). Tables in another order gather every ball.
 pub fn accumulate_forces(
     mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
     contacts: Query<(&ContactEnds, &ContactForce, &ContactMoments), With<Contact>>,

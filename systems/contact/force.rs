@@ -108,7 +108,7 @@ pub fn wall_snapshots(
     }
 }
 
-/// Computes every contact force of this step (set [`crate::schedule::StepSystems::ContactForces`]).
+/// Computes every contact force of this step (set [`crate::simulation::StepSystems::ContactForces`]).
 pub fn compute_contact_forces(
     balls: BallQuery,
     walls: Query<(&WallId, &WallPlane, &WallVelocity), With<Wall>>,

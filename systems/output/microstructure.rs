@@ -2,7 +2,7 @@
 //! `yield_layers.csv`, `bulge.csv`, their PNG charts, the ParaView series under `vtk/`,
 //! and the fabric figures in `summary.json` (through [`Report`]).
 //!
-//! [`write`] is called with every output write (each stage end, and when a run stops): it
+//! [`write()`] is called with every output write (each stage end, and when a run stops): it
 //! writes the VTK frames not yet written, and the tables and charts when a snapshot was added.
 //! Every file is written atomically. The "before" snapshot is the first of the run (the stage
 //! start of the first stage with snapshots), the "after" one the last.
