@@ -271,14 +271,22 @@ impl Plugin for MaxSpeedPlugin {
     }
 }
 
-#[test]
-fn a_custom_statistic_plugin_runs_in_a_scenario_scene() {
+/// The scene of `scenarios/two_ball_elastic.toml` with extra plugins, at its first stage.
+fn two_ball_scene(add_plugins: impl FnOnce(&mut Simulation)) -> Simulation {
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_elastic.toml");
     let loaded = csbdem::scenario::load(&path, &[]).unwrap();
     let mut sim = csbdem::scenario::build::simulation(&loaded.scenario);
-    sim.add_plugin(MaxSpeedPlugin);
+    add_plugins(&mut sim);
     csbdem::scenario::build::apply_stage_start(&mut sim, &loaded.scenario, 0).unwrap();
+    sim
+}
+
+#[test]
+fn a_custom_statistic_plugin_runs_in_a_scenario_scene() {
+    let mut sim = two_ball_scene(|sim| {
+        sim.add_plugin(MaxSpeedPlugin);
+    });
     sim.step_n(10).unwrap();
     let v = sim.world.resource::<MaxSpeed>().0;
     assert!(
@@ -309,13 +317,10 @@ impl Plugin for SlowLoadingPlugin {
 
 #[test]
 fn step_timing_charges_each_set_its_own_time() {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_elastic.toml");
-    let loaded = csbdem::scenario::load(&path, &[]).unwrap();
-    let mut sim = csbdem::scenario::build::simulation(&loaded.scenario);
-    sim.add_plugin(SlowLoadingPlugin)
-        .add_plugin(StepTimingPlugin);
-    csbdem::scenario::build::apply_stage_start(&mut sim, &loaded.scenario, 0).unwrap();
+    let mut sim = two_ball_scene(|sim| {
+        sim.add_plugin(SlowLoadingPlugin)
+            .add_plugin(StepTimingPlugin);
+    });
     let start = std::time::Instant::now();
     sim.step_n(5).unwrap();
     let elapsed = start.elapsed().as_secs_f64();

@@ -258,23 +258,25 @@ fn snapshots_fire_at_the_strains_and_vtk_reads_back_exactly() {
     }
 }
 
-#[test]
-fn a_run_writes_the_tables_charts_and_summary() {
-    let dir = scratch("run");
+/// Runs the test scene into `dir`, one thread, quiet; returns the summary.
+fn run_scene(dir: &Path, timing: bool) -> serde_json::Value {
     let loaded = LoadedScenario {
         scenario: scene(),
         path: PathBuf::from("micro_test.toml"),
     };
-    let summary = run(
-        &loaded,
-        &RunOptions {
-            out_dir: dir.clone(),
-            threads: Some(1),
-            quiet: true,
-            timing: false,
-        },
-    )
-    .unwrap();
+    let options = RunOptions {
+        out_dir: dir.to_path_buf(),
+        threads: Some(1),
+        quiet: true,
+        timing,
+    };
+    run(&loaded, &options).unwrap()
+}
+
+#[test]
+fn a_run_writes_the_tables_charts_and_summary() {
+    let dir = scratch("run");
+    let summary = run_scene(&dir, false);
     assert!(summary.get("step_seconds").is_none(), "timing is opt-in");
     for f in [
         "fabric.csv",
@@ -330,17 +332,7 @@ fn a_run_writes_the_tables_charts_and_summary() {
 #[test]
 fn a_timed_run_writes_the_seconds_of_each_step_set() {
     let dir = scratch("timed");
-    let loaded = LoadedScenario {
-        scenario: scene(),
-        path: PathBuf::from("micro_test.toml"),
-    };
-    let options = RunOptions {
-        out_dir: dir.clone(),
-        threads: Some(1),
-        quiet: true,
-        timing: true,
-    };
-    let summary = run(&loaded, &options).unwrap();
+    let summary = run_scene(&dir, true);
     let sets = summary["step_seconds"].as_object().unwrap();
     let keys: Vec<&str> = sets.keys().map(|k| k.as_str()).collect();
     for key in [
