@@ -3,7 +3,7 @@
 //!
 //! `csbdem bench` also times each hot system alone, over and over on the same state. Inside
 //! a step the systems take turns with the caches, so a system can cost more there than
-//! alone: at 113,000 balls and one thread the integration cost twice its figure alone
+//! alone: at 113,000 balls and one thread the integration cost 1.5-2 times its figure alone
 //! (docs/performance.md, "Seventh session"). Probes at the [`StepBoundary`]s read the
 //! clock between sets; they touch no component, so a timed run keeps its bits.
 //!
