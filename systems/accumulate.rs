@@ -45,7 +45,7 @@ pub fn reset_forces(
 /// rows' forces as the rows come, in row order: one pass over the run's rows, which a
 /// ball's gathered list would visit in the same order, so the sums are the same bits. The
 /// run's first balls, which rows of the run before can touch, gather their lists
-/// (`gathered`). Tables in another order gather every ball.
+/// (`gathered`). Tables in another order gather every ball. Walls sum their contacts too.
 pub fn accumulate_forces(
     mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
     contacts: Query<(&ContactEnds, &ContactForce, &ContactMoments), With<Contact>>,
@@ -77,20 +77,14 @@ pub fn accumulate_forces(
         force: cforce,
         moments: cmoment,
     };
-    let length = adj.run_length;
-    if length > 0 && adj.runs.len() == force.len().div_ceil(length) {
-        (force.par_chunks_mut(length), torque.par_chunks_mut(length))
-            .into_par_iter()
-            .zip(adj.runs.par_iter())
-            .enumerate()
-            .for_each(|(k, ((fchunk, tchunk), run))| {
-                let base = k * length;
-                if rotation {
-                    accumulate_run::<true>(adj, &outputs, run, base, fchunk, tchunk);
-                } else {
-                    accumulate_run::<false>(adj, &outputs, run, base, fchunk, tchunk);
-                }
-            });
+    // runs that cover the balls, or (a stale or empty cut) every ball gathers
+    if adj.runs.first().is_some_and(|r| r.balls_start == 0)
+        && adj
+            .runs
+            .last()
+            .is_some_and(|r| r.balls_end as usize == force.len())
+    {
+        accumulate_runs(adj, &outputs, &adj.runs, force, torque, rotation);
     } else {
         (
             force.par_chunks_mut(ROWS_PER_TASK),
@@ -125,6 +119,39 @@ struct ContactOutputs<'a> {
     ends: &'a [ContactEnds],
     force: &'a [ContactForce],
     moments: &'a [ContactMoments],
+}
+
+/// The `runs` whose balls are `force` and `torque`, halved with `rayon::join` down to one
+/// run a task: no allocation, and each run's balls are one slice.
+fn accumulate_runs(
+    adj: &ContactAdjacency,
+    c: &ContactOutputs,
+    runs: &[BallRun],
+    force: &mut [Force],
+    torque: &mut [Torque],
+    rotation: bool,
+) {
+    match runs {
+        [] => {}
+        [run] => {
+            let base = run.balls_start as usize;
+            if rotation {
+                accumulate_run::<true>(adj, c, run, base, force, torque);
+            } else {
+                accumulate_run::<false>(adj, c, run, base, force, torque);
+            }
+        }
+        _ => {
+            let (low, high) = runs.split_at(runs.len() / 2);
+            let cut = (high[0].balls_start - low[0].balls_start) as usize;
+            let (f_low, f_high) = force.split_at_mut(cut);
+            let (t_low, t_high) = torque.split_at_mut(cut);
+            rayon::join(
+                || accumulate_runs(adj, c, low, f_low, t_low, rotation),
+                || accumulate_runs(adj, c, high, f_high, t_high, rotation),
+            );
+        }
+    }
 }
 
 /// One [`BallRun`] whose balls start at row `base`: its rows in row order onto its
@@ -225,7 +252,7 @@ fn gathered(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::systems::broadphase::build_adjacency_in_runs;
+    use crate::systems::broadphase::{GATHER_COST, RunCut, build_adjacency_with};
 
     /// A small linear congruential generator: tests need varied numbers, not good ones.
     struct Lcg(u64);
@@ -271,21 +298,46 @@ mod tests {
         [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()]
     }
 
+    /// Random forces and moments for the rows of `ends`.
+    fn outputs(ends: &[ContactEnds], rng: &mut Lcg) -> (Vec<ContactForce>, Vec<ContactMoments>) {
+        let force = ends.iter().map(|_| ContactForce(rng.vector())).collect();
+        let moments = ends
+            .iter()
+            .map(|_| ContactMoments {
+                on_a: rng.vector(),
+                on_b: rng.vector(),
+            })
+            .collect();
+        (force, moments)
+    }
+
+    /// Accumulation in `adj`'s runs gives every ball the bits of its gathered list, with and
+    /// without moments.
+    fn assert_runs_match_gathering(adj: &ContactAdjacency, c: &ContactOutputs, n: usize) {
+        for rotation in [false, true] {
+            let mut f = vec![Force::default(); n];
+            let mut t = vec![Torque::default(); n];
+            accumulate_runs(adj, c, &adj.runs, &mut f, &mut t, rotation);
+            for i in 0..n {
+                let (gf, gt) = gathered(adj, c, i, rotation);
+                assert_eq!(bits(f[i].0), bits(DVec3::ZERO + gf), "force of ball {i}");
+                let want = if rotation {
+                    DVec3::ZERO + gt
+                } else {
+                    DVec3::ZERO
+                };
+                assert_eq!(bits(t[i].0), bits(want), "torque of ball {i}");
+            }
+        }
+    }
+
     #[test]
     fn runs_give_the_bits_of_the_gathered_lists() {
         let mut rng = Lcg(7);
         for (n, reach, run_length) in [(200, 7, 16), (200, 40, 16), (50, 3, 1), (64, 10, 64)] {
             let ends = table(n, reach, &mut rng);
-            let force: Vec<ContactForce> =
-                ends.iter().map(|_| ContactForce(rng.vector())).collect();
-            let moments: Vec<ContactMoments> = ends
-                .iter()
-                .map(|_| ContactMoments {
-                    on_a: rng.vector(),
-                    on_b: rng.vector(),
-                })
-                .collect();
-            let adj = build_adjacency_in_runs(n, &ends, &[], run_length);
+            let (force, moments) = outputs(&ends, &mut rng);
+            let adj = build_adjacency_with(n, &ends, &[], RunCut::Length(run_length));
             assert_eq!(adj.runs.len(), n.div_ceil(run_length));
             let scattered = adj.interior_balls();
             if reach < run_length {
@@ -299,32 +351,47 @@ mod tests {
                 force: &force,
                 moments: &moments,
             };
-            for rotation in [false, true] {
-                let mut f = vec![Force::default(); n];
-                let mut t = vec![Torque::default(); n];
-                for (k, (run, (fc, tc))) in adj
-                    .runs
-                    .iter()
-                    .zip(f.chunks_mut(run_length).zip(t.chunks_mut(run_length)))
-                    .enumerate()
-                {
-                    if rotation {
-                        accumulate_run::<true>(&adj, &c, run, k * run_length, fc, tc);
-                    } else {
-                        accumulate_run::<false>(&adj, &c, run, k * run_length, fc, tc);
-                    }
-                }
-                for i in 0..n {
-                    let (gf, gt) = gathered(&adj, &c, i, rotation);
-                    assert_eq!(bits(f[i].0), bits(DVec3::ZERO + gf), "force of ball {i}");
-                    let want = if rotation {
-                        DVec3::ZERO + gt
-                    } else {
-                        DVec3::ZERO
-                    };
-                    assert_eq!(bits(t[i].0), bits(want), "torque of ball {i}");
-                }
+            assert_runs_match_gathering(&adj, &c, n);
+        }
+    }
+
+    /// Runs cut for a thread count cover the balls in order, cost about the same (own rows,
+    /// and gathered entries for balls an earlier run touches), and keep the bits.
+    #[test]
+    fn balanced_runs_cost_the_same_and_keep_the_bits() {
+        let mut rng = Lcg(11);
+        let n = 3000;
+        let ends = table(n, 30, &mut rng);
+        let (force, moments) = outputs(&ends, &mut rng);
+        let c = ContactOutputs {
+            ends: &ends,
+            force: &force,
+            moments: &moments,
+        };
+        for threads in [1, 2, 3, 5] {
+            let adj = build_adjacency_with(n, &ends, &[], RunCut::Balanced(threads));
+            assert_eq!(adj.runs.len(), threads);
+            assert_eq!(adj.runs[0].balls_start, 0);
+            assert_eq!(adj.runs[threads - 1].balls_end as usize, n);
+            for w in adj.runs.windows(2) {
+                assert_eq!(w[0].balls_end, w[1].balls_start);
+                assert_eq!(w[0].rows_end, w[1].rows_start);
             }
+            let cost = |r: &BallRun| {
+                let own = f64::from(r.rows_end - r.rows_start);
+                let gathered =
+                    adj.offsets[r.interior as usize] - adj.offsets[r.balls_start as usize];
+                own + GATHER_COST * f64::from(gathered)
+            };
+            let costs: Vec<f64> = adj.runs.iter().map(cost).collect();
+            let mean = costs.iter().sum::<f64>() / threads as f64;
+            for k in &costs {
+                assert!((k - mean).abs() < 0.02 * mean, "{costs:?}");
+            }
+            if threads == 1 {
+                assert_eq!(adj.interior_balls(), n, "one run gathers no ball");
+            }
+            assert_runs_match_gathering(&adj, &c, n);
         }
     }
 }

@@ -58,43 +58,45 @@ pub struct ContactAdjacency {
     pub own_first: Vec<u32>,
     /// For each wall id, the rows of its contacts.
     pub wall_contacts: Vec<Vec<u32>>,
-    /// With `own_first`: one [`BallRun`] per `run_length` balls, in order. Empty otherwise.
+    /// With `own_first`: the [`BallRun`]s that cut the balls, in order. Empty otherwise.
     pub runs: Vec<BallRun>,
-    /// Balls per run: [`BALLS_PER_RUN`] ([`build_adjacency`]; tests use fewer).
-    pub run_length: usize,
 }
 
 impl ContactAdjacency {
     /// Balls whose run adds their rows' forces to them in row order (none without runs).
     pub fn interior_balls(&self) -> usize {
-        let n = self.offsets.len().saturating_sub(1);
-        let ends = (1..=self.runs.len()).map(|k| (k * self.run_length).min(n));
         self.runs
             .iter()
-            .zip(ends)
-            .map(|(r, end)| end.saturating_sub(r.interior as usize))
+            .map(|r| (r.balls_end - r.interior) as usize)
             .sum()
     }
 }
 
-/// Balls per [`BallRun`]: large against the spread of a ball's neighbours in the ball order
-/// (about one layer of cells), so that most balls of a run are interior.
-pub const BALLS_PER_RUN: usize = 16_384;
-
-/// Where one run of `run_length` balls (`k * run_length..`) finds its contacts in a
-/// table in `(a, b)` order. Its balls' own rows are `rows_start..rows_end`. A ball at or above
-/// `interior` has every one of its rows in that range (no lower ball of an earlier run
+/// One run of consecutive balls, `balls_start..balls_end`, and where it finds its contacts
+/// in a table in `(a, b)` order. Its balls' own rows are `rows_start..rows_end`. A ball at or
+/// above `interior` has every one of its rows in that range (no lower ball of an earlier run
 /// touches it), so accumulation can add those rows' forces to it in row order, which is the
-/// order of its gathered list: the same sums.
+/// order of its gathered list: the same sums, wherever the runs are cut.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BallRun {
+    /// First ball (a table row) of the run.
+    pub balls_start: u32,
+    /// One past its last ball.
+    pub balls_end: u32,
     /// First own row of the run's balls.
     pub rows_start: u32,
     /// One past the last.
     pub rows_end: u32,
-    /// First ball (a table row) that no earlier run's contact touches.
+    /// First ball that no earlier run's contact touches.
     pub interior: u32,
 }
+
+/// What a gathered list entry costs against a row of a run's pass, in [`balanced_run_starts`]:
+/// a gathered entry reads its row out of order, the pass reads rows in order.
+pub const GATHER_COST: f64 = 1.0;
+
+/// Bisection steps of [`balanced_run_starts`]: the cost per run to one part in 2^40.
+const BISECTIONS: usize = 40;
 
 /// Adds the neighbour list, the rebuild, and time-step evaluation.
 pub struct BroadPhasePlugin {
@@ -647,33 +649,58 @@ impl RowMoves {
     }
 }
 
-/// Builds the per-ball and per-wall contact lists, in runs of [`BALLS_PER_RUN`] balls. With
-/// fewer runs than worker threads, or when fewer than three balls in four are interior, the
-/// runs are dropped and accumulation gathers every ball in small tasks, as before runs:
-/// with two threads, a 4,167-ball sample cut into two runs of 2,084 accumulated in 20.6-25.1
-/// ns per ball-step against 16.6 by gathering (docs/performance.md, "Seventh session"). The
-/// sums do not depend on the runs, so neither do the results.
+/// Builds the per-ball and per-wall contact lists, and one run of balls per worker thread,
+/// cut so that the runs cost the same ([`balanced_run_starts`]): one thread then takes its
+/// rows in one pass, with no gathered list at all. When fewer than three balls in four are
+/// interior, the runs are dropped and accumulation gathers every ball in small tasks, as
+/// before runs. The sums do not depend on the runs, so neither do the results.
 pub fn build_adjacency(
     n: usize,
     ends: &[ContactEnds],
     walls: &[(u32, WallPlane)],
 ) -> ContactAdjacency {
-    let mut adjacency = build_adjacency_in_runs(n, ends, walls, BALLS_PER_RUN);
-    let threads = rayon::current_num_threads();
-    if adjacency.runs.len() < threads || adjacency.interior_balls() * 4 < n * 3 {
+    build_adjacency_with(
+        n,
+        ends,
+        walls,
+        RunCut::Balanced(rayon::current_num_threads()),
+    )
+}
+
+/// How [`build_adjacency_with`] cuts the balls into runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunCut {
+    /// This many runs of equal cost ([`balanced_run_starts`]), dropped when fewer than three
+    /// balls in four are interior: [`build_adjacency`]'s cut, one run per thread.
+    Balanced(usize),
+    /// Runs of this many balls (at least one), always kept: tests choose them.
+    Length(usize),
+}
+
+/// [`build_adjacency`] with the runs cut as `cut` says.
+pub fn build_adjacency_with(
+    n: usize,
+    ends: &[ContactEnds],
+    walls: &[(u32, WallPlane)],
+    cut: RunCut,
+) -> ContactAdjacency {
+    let mut adjacency = contact_lists(n, ends, walls);
+    if adjacency.own_first.is_empty() {
+        return adjacency;
+    }
+    let starts = match cut {
+        RunCut::Balanced(runs) => balanced_run_starts(&adjacency, ends, runs),
+        RunCut::Length(length) => (0..n).step_by(length.max(1)).map(|i| i as u32).collect(),
+    };
+    adjacency.runs = ball_runs(n, ends, &starts);
+    if matches!(cut, RunCut::Balanced(_)) && adjacency.interior_balls() * 4 < n * 3 {
         adjacency.runs.clear();
     }
     adjacency
 }
 
-/// [`build_adjacency`] with runs of `run_length` balls (at least one).
-pub fn build_adjacency_in_runs(
-    n: usize,
-    ends: &[ContactEnds],
-    walls: &[(u32, WallPlane)],
-    run_length: usize,
-) -> ContactAdjacency {
-    let run_length = run_length.max(1);
+/// The per-ball and per-wall contact lists, without runs.
+fn contact_lists(n: usize, ends: &[ContactEnds], walls: &[(u32, WallPlane)]) -> ContactAdjacency {
     let mut offsets = vec![0u32; n + 1];
     for e in ends {
         offsets[e.a as usize + 1] += 1;
@@ -714,31 +741,100 @@ pub fn build_adjacency_in_runs(
     } else {
         Vec::new()
     };
-    let runs = if ordered {
-        ball_runs(n, ends, run_length)
-    } else {
-        Vec::new()
-    };
     ContactAdjacency {
         offsets,
         entries,
         own_first,
         wall_contacts,
-        runs,
-        run_length,
+        runs: Vec::new(),
     }
 }
 
-/// The [`BallRun`]s of a table in `(a, b)` order with `a < b`.
-fn ball_runs(n: usize, ends: &[ContactEnds], run_length: usize) -> Vec<BallRun> {
-    let mut runs = Vec::with_capacity(n.div_ceil(run_length));
+/// The first balls of `runs` runs of about equal cost. A ball costs its own rows, which its
+/// run's pass reads, and, if an earlier run's rows touch it, its gathered list
+/// ([`GATHER_COST`] an entry). A run that starts at ball `s` gathers the balls from `s` up
+/// to the reach of the rows below `s`, so each run's cost is known from prefix sums, and
+/// the cut is found by bisection on the cost per run.
+pub fn balanced_run_starts(adj: &ContactAdjacency, ends: &[ContactEnds], runs: usize) -> Vec<u32> {
+    let n = adj.own_first.len();
+    let runs = runs.clamp(1, n.max(1));
+    if runs == 1 {
+        return vec![0];
+    }
+    // own rows before each ball, and the reach (highest ball + 1) of the rows below it
+    let mut own_before = vec![0u64; n + 1];
+    for i in 0..n {
+        own_before[i + 1] = own_before[i] + u64::from(adj.offsets[i + 1] - adj.own_first[i]);
+    }
+    let mut reach_below = vec![0u32; n + 1];
+    let mut row = 0;
+    for i in 0..n {
+        let mut reach = reach_below[i];
+        while row < ends.len() && ends[row].a as usize == i {
+            if !ends[row].is_wall() {
+                reach = reach.max(ends[row].b + 1);
+            }
+            row += 1;
+        }
+        reach_below[i + 1] = reach;
+    }
+    let cost = |s: usize, e: usize| {
+        let gathered_end = (reach_below[s] as usize).clamp(s, e);
+        (own_before[e] - own_before[s]) as f64
+            + GATHER_COST * f64::from(adj.offsets[gathered_end] - adj.offsets[s])
+    };
+    // runs of at least `per_run` each, from the left; the last takes the rest
+    let cut = |per_run: f64| -> Vec<u32> {
+        let mut starts = vec![0u32];
+        let mut s = 0;
+        for _ in 1..runs {
+            let (mut lo, mut hi) = (s + 1, n);
+            while lo < hi {
+                let mid = (lo + hi) / 2;
+                if cost(s, mid) >= per_run {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            s = lo;
+            if s >= n {
+                break;
+            }
+            starts.push(s as u32);
+        }
+        starts
+    };
+    let last_cost = |starts: &[u32]| cost(starts[starts.len() - 1] as usize, n);
+    let (mut lo, mut hi) = (0.0, cost(0, n));
+    for _ in 0..BISECTIONS {
+        let mid = 0.5 * (lo + hi);
+        let starts = cut(mid);
+        if starts.len() < runs || last_cost(&starts) < mid {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let starts = cut(lo);
+    if starts.len() == runs {
+        starts
+    } else {
+        (0..runs).map(|k| (k * n / runs) as u32).collect()
+    }
+}
+
+/// The [`BallRun`]s of a table in `(a, b)` order with `a < b`, cut at `starts` (the
+/// first is ball 0).
+fn ball_runs(n: usize, ends: &[ContactEnds], starts: &[u32]) -> Vec<BallRun> {
+    let mut runs = Vec::with_capacity(starts.len());
     let mut row = 0;
     // the highest ball any row before `row` touches, plus one
     let mut reach = 0u32;
-    for start in (0..n).step_by(run_length) {
-        let end = (start + run_length).min(n) as u32;
+    for (k, &start) in starts.iter().enumerate() {
+        let end = starts.get(k + 1).copied().unwrap_or(n as u32);
         let rows_start = row as u32;
-        let interior = reach.max(start as u32).min(end);
+        let interior = reach.max(start).min(end);
         while row < ends.len() && ends[row].a < end {
             if !ends[row].is_wall() {
                 reach = reach.max(ends[row].b + 1);
@@ -746,6 +842,8 @@ fn ball_runs(n: usize, ends: &[ContactEnds], run_length: usize) -> Vec<BallRun> 
             row += 1;
         }
         runs.push(BallRun {
+            balls_start: start,
+            balls_end: end,
             rows_start,
             rows_end: row as u32,
             interior,
