@@ -4,6 +4,9 @@
 //! number of threads) and add the chunk results in chunk order, so 1 and 2 threads give the
 //! same bits. Loops whose rows do not interact use a smaller task size, tuned for balance.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
 use rayon::prelude::*;
 
 /// Rows per partial sum in reductions; fixed so that sums are thread-count independent
@@ -54,6 +57,66 @@ fn extreme_by_index(
             (lo..hi).map(&f).fold(identity, pick)
         })
         .reduce(|| identity, pick)
+}
+
+/// How long a worker kept awake by [`with_workers_awake`] looks for work without finding
+/// any before it stops looking and may fall asleep: longer than the serial gaps between the
+/// systems of a step (tens of microseconds), shorter than a rebuild.
+const AWAKE_IDLE_LIMIT: Duration = Duration::from_micros(500);
+
+/// Runs `f` (a step: a sequence of parallel systems) on this thread while the pool's other
+/// worker keeps looking for its parallel work instead of falling asleep between systems.
+///
+/// Why: a rayon worker that finds no work sleeps after a few tens of microseconds, and the
+/// next parallel loop must wake it. Between the systems of a step that happens most times:
+/// in the peer scene at two threads, accumulation's second run started 39 us late on
+/// average (docs/performance.md, "Eighth session"). OpenMP runtimes spin between parallel
+/// regions for the same reason. The worker looks with `rayon::yield_now`, so it takes the
+/// step's tasks as soon as they are queued; it stops when `f` returns, or after
+/// [`AWAKE_IDLE_LIMIT`] without work. Only the schedule of the tasks changes, never which
+/// task computes what, so results keep their bits. With one thread, or outside a pool, `f`
+/// just runs.
+pub fn with_workers_awake<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_thread_index().is_none() || rayon::current_num_threads() < 2 {
+        return f();
+    }
+    let done = AtomicBool::new(false);
+    let (result, ()) = rayon::join(
+        || {
+            // set even if `f` panics, so the looking worker stops
+            let _done = SetOnDrop(&done);
+            f()
+        },
+        || keep_looking(&done),
+    );
+    result
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
+/// Runs the pool's queued tasks until `done`, or until none came for [`AWAKE_IDLE_LIMIT`].
+fn keep_looking(done: &AtomicBool) {
+    let mut idle_since: Option<Instant> = None;
+    while !done.load(Ordering::Acquire) {
+        match rayon::yield_now() {
+            Some(rayon::Yield::Executed) => idle_since = None,
+            Some(rayon::Yield::Idle) => {
+                let since = *idle_since.get_or_insert_with(Instant::now);
+                if since.elapsed() > AWAKE_IDLE_LIMIT {
+                    return;
+                }
+                std::hint::spin_loop();
+            }
+            None => return,
+        }
+    }
 }
 
 /// Runs `f(0..n)` as `jobs` independent jobs at a time (studies and calibrations run
@@ -123,6 +186,30 @@ mod tests {
         assert_eq!(a.to_bits(), b.to_bits());
         assert_eq!(max_by_index(3, |i| i as f64), 2.0);
         assert_eq!(max_by_index(0, |i| i as f64), 0.0);
+    }
+
+    /// A step kept awake gives its result, and its panic, as if it ran alone, and leaves
+    /// the pool working.
+    #[test]
+    fn a_step_kept_awake_returns_its_result_and_its_panic() {
+        let f = |i: usize| ((i as f64) * 0.37).sin();
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let (awake, alone) = two.install(|| {
+            (
+                with_workers_awake(|| sum_by_index(100_000, f)),
+                sum_by_index(100_000, f),
+            )
+        });
+        assert_eq!(awake.to_bits(), alone.to_bits());
+        let caught = two.install(|| {
+            std::panic::catch_unwind(|| with_workers_awake(|| panic!("a failing step")))
+        });
+        assert!(caught.is_err());
+        assert_eq!(two.install(|| with_workers_awake(|| 7)), 7);
+        assert_eq!(with_workers_awake(|| 8), 8, "outside a pool");
     }
 
     #[test]

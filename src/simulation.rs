@@ -264,7 +264,8 @@ impl Simulation {
 
     /// Runs one step; a failure reported by a system (instability, bad time step) stops it.
     pub fn step(&mut self) -> Result<(), Diagnosis> {
-        self.schedule.run(&mut self.world);
+        let (schedule, world) = (&mut self.schedule, &mut self.world);
+        crate::parallel::with_workers_awake(|| schedule.run(world));
         match self.world.resource::<Health>().failure.clone() {
             Some(d) => Err(d),
             None => Ok(()),
