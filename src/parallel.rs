@@ -62,7 +62,7 @@ fn extreme_by_index(
 /// How long a worker kept awake by [`with_workers_awake`] looks for work without finding
 /// any before it stops looking and may fall asleep: longer than the serial gaps between the
 /// systems of a step (tens of microseconds), shorter than a rebuild.
-const AWAKE_IDLE_LIMIT: Duration = Duration::from_micros(500);
+pub const AWAKE_IDLE_LIMIT: Duration = Duration::from_micros(500);
 
 /// Runs `f` (a step: a sequence of parallel systems) on this thread while the pool's other
 /// worker keeps looking for its parallel work instead of falling asleep between systems.
