@@ -112,7 +112,9 @@ fn keep_looking(done: &AtomicBool) {
                 if since.elapsed() > AWAKE_IDLE_LIMIT {
                     return;
                 }
-                std::hint::spin_loop();
+                // as rayon's own idle loop: on a shared machine the core goes to whoever
+                // needs it, here it comes straight back
+                std::thread::yield_now();
             }
             None => return,
         }

@@ -77,8 +77,10 @@ pub fn accumulate_forces(
         force: cforce,
         moments: cmoment,
     };
-    // runs that cover the balls, or (a stale or empty cut) every ball gathers
-    if adj.runs.first().is_some_and(|r| r.balls_start == 0)
+    // runs only over a table in (a, b) order, and only if they cover the balls; otherwise
+    // every ball gathers
+    if !adj.own_first.is_empty()
+        && adj.runs.first().is_some_and(|r| r.balls_start == 0)
         && adj
             .runs
             .last()
