@@ -91,11 +91,11 @@ pub struct BallRun {
     pub interior: u32,
 }
 
-/// What a gathered list entry costs against a row of a run's pass, in [`balanced_run_starts`]:
+/// What a gathered list entry costs against a row of a run's pass, in `balanced_run_starts`:
 /// a gathered entry reads its row out of order, the pass reads rows in order.
 pub const GATHER_COST: f64 = 1.0;
 
-/// Bisection steps of [`balanced_run_starts`]: the cost per run to one part in 2^40.
+/// Bisection steps of `balanced_run_starts`: the cost per run to one part in 2^40.
 const BISECTIONS: usize = 40;
 
 /// Adds the neighbour list, the rebuild, and time-step evaluation.
@@ -650,7 +650,7 @@ impl RowMoves {
 }
 
 /// Builds the per-ball and per-wall contact lists, and one run of balls per worker thread,
-/// cut so that the runs cost the same ([`balanced_run_starts`]): one thread then takes its
+/// cut so that the runs cost the same (`balanced_run_starts`): one thread then takes its
 /// rows in one pass, with no gathered list at all. When fewer than three balls in four are
 /// interior, the runs are dropped and accumulation gathers every ball in small tasks, as
 /// before runs. The sums do not depend on the runs, so neither do the results.
@@ -670,7 +670,7 @@ pub fn build_adjacency(
 /// How [`build_adjacency_with`] cuts the balls into runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RunCut {
-    /// This many runs of equal cost ([`balanced_run_starts`]), dropped when fewer than three
+    /// This many runs of equal cost (`balanced_run_starts`), dropped when fewer than three
     /// balls in four are interior: [`build_adjacency`]'s cut, one run per thread.
     Balanced(usize),
     /// Runs of this many balls (at least one), always kept: tests choose them.
@@ -688,11 +688,12 @@ pub fn build_adjacency_with(
     if adjacency.own_first.is_empty() {
         return adjacency;
     }
+    let rows = RowReach::new(n, ends);
     let starts = match cut {
-        RunCut::Balanced(runs) => balanced_run_starts(&adjacency, ends, runs),
+        RunCut::Balanced(runs) => balanced_run_starts(&adjacency, &rows, runs),
         RunCut::Length(length) => (0..n).step_by(length.max(1)).map(|i| i as u32).collect(),
     };
-    adjacency.runs = ball_runs(n, ends, &starts);
+    adjacency.runs = rows.runs(&starts);
     if matches!(cut, RunCut::Balanced(_)) && adjacency.interior_balls() * 4 < n * 3 {
         adjacency.runs.clear();
     }
@@ -750,40 +751,78 @@ fn contact_lists(n: usize, ends: &[ContactEnds], walls: &[(u32, WallPlane)]) -> 
     }
 }
 
-/// The first balls of `runs` runs of about equal cost. A ball costs its own rows, which its
-/// run's pass reads, and, if an earlier run's rows touch it, its gathered list
-/// ([`GATHER_COST`] an entry). A run that starts at ball `s` gathers the balls from `s` up
-/// to the reach of the rows below `s`, so each run's cost is known from prefix sums, and
-/// the cut is found by bisection on the cost per run.
-pub fn balanced_run_starts(adj: &ContactAdjacency, ends: &[ContactEnds], runs: usize) -> Vec<u32> {
-    let n = adj.own_first.len();
-    let runs = runs.clamp(1, n.max(1));
-    if runs == 1 {
-        return vec![0];
-    }
-    // own rows before each ball, and the reach (highest ball + 1) of the rows below it
-    let mut own_before = vec![0u64; n + 1];
-    for i in 0..n {
-        own_before[i + 1] = own_before[i] + u64::from(adj.offsets[i + 1] - adj.own_first[i]);
-    }
-    let mut reach_below = vec![0u32; n + 1];
-    let mut row = 0;
-    for i in 0..n {
-        let mut reach = reach_below[i];
-        while row < ends.len() && ends[row].a as usize == i {
-            if !ends[row].is_wall() {
-                reach = reach.max(ends[row].b + 1);
+/// Where each ball's rows begin in a table in `(a, b)` order with `a < b`, and how far the
+/// rows below each ball reach: all a [`BallRun`] needs, for any cut.
+struct RowReach {
+    /// `first_row[i]`: the first row of ball `i` (`first_row[n]` is the table's length).
+    first_row: Vec<u32>,
+    /// `reach_below[i]`: the highest ball that a row of a ball below `i` touches, plus one.
+    reach_below: Vec<u32>,
+}
+
+impl RowReach {
+    fn new(n: usize, ends: &[ContactEnds]) -> Self {
+        let mut first_row = vec![0u32; n + 1];
+        let mut reach_below = vec![0u32; n + 1];
+        let mut row = 0;
+        for i in 0..n {
+            first_row[i] = row as u32;
+            let mut reach = reach_below[i];
+            while row < ends.len() && ends[row].a as usize == i {
+                if !ends[row].is_wall() {
+                    reach = reach.max(ends[row].b + 1);
+                }
+                row += 1;
             }
-            row += 1;
+            reach_below[i + 1] = reach;
         }
-        reach_below[i + 1] = reach;
+        first_row[n] = row as u32;
+        Self {
+            first_row,
+            reach_below,
+        }
     }
+
+    /// The run of balls `start..end`: its interior begins where the rows below it stop
+    /// reaching.
+    fn run(&self, start: usize, end: usize) -> BallRun {
+        BallRun {
+            balls_start: start as u32,
+            balls_end: end as u32,
+            rows_start: self.first_row[start],
+            rows_end: self.first_row[end],
+            interior: (self.reach_below[start] as usize).clamp(start, end) as u32,
+        }
+    }
+
+    /// The runs cut at `starts` (the first is ball 0).
+    fn runs(&self, starts: &[u32]) -> Vec<BallRun> {
+        let n = self.first_row.len() - 1;
+        starts
+            .iter()
+            .enumerate()
+            .map(|(k, &s)| {
+                let end = starts.get(k + 1).map_or(n, |&e| e as usize);
+                self.run(s as usize, end)
+            })
+            .collect()
+    }
+}
+
+/// The first balls of `runs` runs of about equal cost. A ball costs its own rows, which its
+/// run's pass reads, and, if an earlier run's rows reach it, its gathered list
+/// ([`GATHER_COST`] an entry), so a run's cost follows from its [`BallRun`], and the cut is
+/// found by bisection on the cost per run.
+fn balanced_run_starts(adj: &ContactAdjacency, rows: &RowReach, runs: usize) -> Vec<u32> {
+    let n = rows.first_row.len() - 1;
+    let runs = runs.clamp(1, n.max(1));
     let cost = |s: usize, e: usize| {
-        let gathered_end = (reach_below[s] as usize).clamp(s, e);
-        (own_before[e] - own_before[s]) as f64
-            + GATHER_COST * f64::from(adj.offsets[gathered_end] - adj.offsets[s])
+        let r = rows.run(s, e);
+        f64::from(r.rows_end - r.rows_start)
+            + GATHER_COST * f64::from(adj.offsets[r.interior as usize] - adj.offsets[s])
     };
-    // runs of at least `per_run` each, from the left; the last takes the rest
+    // runs of at least `per_run` each, from the left, the last taking the rest; every cut
+    // below the best one still makes `runs` runs (each ball costs at least nothing)
     let cut = |per_run: f64| -> Vec<u32> {
         let mut starts = vec![0u32];
         let mut s = 0;
@@ -805,51 +844,17 @@ pub fn balanced_run_starts(adj: &ContactAdjacency, ends: &[ContactEnds], runs: u
         }
         starts
     };
-    let last_cost = |starts: &[u32]| cost(starts[starts.len() - 1] as usize, n);
     let (mut lo, mut hi) = (0.0, cost(0, n));
     for _ in 0..BISECTIONS {
         let mid = 0.5 * (lo + hi);
         let starts = cut(mid);
-        if starts.len() < runs || last_cost(&starts) < mid {
+        if starts.len() < runs || cost(starts[starts.len() - 1] as usize, n) < mid {
             hi = mid;
         } else {
             lo = mid;
         }
     }
-    let starts = cut(lo);
-    if starts.len() == runs {
-        starts
-    } else {
-        (0..runs).map(|k| (k * n / runs) as u32).collect()
-    }
-}
-
-/// The [`BallRun`]s of a table in `(a, b)` order with `a < b`, cut at `starts` (the
-/// first is ball 0).
-fn ball_runs(n: usize, ends: &[ContactEnds], starts: &[u32]) -> Vec<BallRun> {
-    let mut runs = Vec::with_capacity(starts.len());
-    let mut row = 0;
-    // the highest ball any row before `row` touches, plus one
-    let mut reach = 0u32;
-    for (k, &start) in starts.iter().enumerate() {
-        let end = starts.get(k + 1).copied().unwrap_or(n as u32);
-        let rows_start = row as u32;
-        let interior = reach.max(start).min(end);
-        while row < ends.len() && ends[row].a < end {
-            if !ends[row].is_wall() {
-                reach = reach.max(ends[row].b + 1);
-            }
-            row += 1;
-        }
-        runs.push(BallRun {
-            balls_start: start,
-            balls_end: end,
-            rows_start,
-            rows_end: row as u32,
-            interior,
-        });
-    }
-    runs
+    cut(lo)
 }
 
 /// `min sqrt(m / k)` over free balls, `k` the summed normal stiffness of the ball's listed
