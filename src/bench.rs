@@ -185,21 +185,9 @@ pub fn time_systems(
     let mut out = Vec::new();
     let rotation = sim.world.resource::<ModelFeatures>().rotation;
     let mut core = 0.0;
-    // the minimum over five batches: the machine is shared, the fastest batch is the one
-    // least disturbed
     let time_one = |name: &'static str, sched: &mut Schedule, sim: &mut Simulation| {
-        sched.run(&mut sim.world);
-        let batch = reps.div_ceil(5).max(1);
-        let mut best = f64::INFINITY;
-        for _ in 0..5 {
-            let t = Instant::now();
-            for _ in 0..batch {
-                sched.run(&mut sim.world);
-            }
-            best = best.min(t.elapsed().as_secs_f64());
-        }
-        let ns = best * 1e9 / (batch as f64 * pairs.max(1) as f64);
-        (name, ns)
+        let best = fastest_batch(reps, || sched.run(&mut sim.world));
+        (name, best * 1e9 / pairs.max(1) as f64)
     };
     use crate::systems::{accumulate, contact, integrate};
     let mut scheds: Vec<(&'static str, Schedule)> = Vec::new();
@@ -243,6 +231,77 @@ pub fn time_systems(
         out.push((n, ns));
     }
     (out, core)
+}
+
+/// Seconds of one call of `run`, from `reps` calls in five batches after a first one: the
+/// fastest batch, since the machine is shared and that batch is the least disturbed.
+fn fastest_batch(reps: u64, mut run: impl FnMut()) -> f64 {
+    run();
+    let batch = reps.div_ceil(5).max(1);
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for _ in 0..batch {
+            run();
+        }
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    best / batch as f64
+}
+
+/// What [`compute_contact_forces`](crate::systems::contact::force::compute_contact_forces)
+/// reads from the world, for running its kernel outside the schedule.
+type KernelParams = (
+    crate::systems::contact::force::BallQuery<'static, 'static>,
+    crate::systems::contact::force::WallQuery<'static, 'static>,
+    crate::systems::contact::force::ContactQuery<'static, 'static>,
+    Res<'static, ContactModels>,
+    Res<'static, ModelFeatures>,
+    Res<'static, TimeStep>,
+);
+
+/// Rows of the table windows [`force_on_windows`] times the kernel on.
+pub const FORCE_WINDOWS: [usize; 2] = [20_000, 200_000];
+
+/// The force kernel alone on windows of the contact table, in ns per pair of the window:
+/// for each size in [`FORCE_WINDOWS`] smaller than the table, its middle rows, `reps` runs in
+/// five batches (the fastest). The pairs are of the same sample as the whole table's, so a
+/// window that costs less per pair than the table shows what the table's size costs, apart
+/// from its mix of contacts. The state's contact outputs change; the balls do not move.
+pub fn force_on_windows(sim: &mut Simulation, reps: u64) -> Vec<(usize, f64)> {
+    use crate::systems::contact::force::{self, KernelScene};
+    use bevy_ecs::system::SystemState;
+    let pairs = sim.contact_count();
+    let mut out = Vec::new();
+    let world = &mut sim.world;
+    let mut params: SystemState<KernelParams> = SystemState::new(world);
+    let mut walls_cache = Vec::new();
+    for rows in FORCE_WINDOWS.into_iter().filter(|&k| k < pairs) {
+        let start = (pairs - rows) / 2;
+        // a scene without those resources has no kernel to time
+        let Ok((balls, walls, mut contacts, models, features, time_step)) = params.get_mut(world)
+        else {
+            break;
+        };
+        let scene = KernelScene {
+            models: &models,
+            features: *features,
+            dt: time_step.dt,
+        };
+        let window = Some(start..start + rows);
+        let seconds = fastest_batch(reps, || {
+            force::contact_forces_on_rows(
+                &balls,
+                &walls,
+                &mut contacts,
+                scene,
+                window.clone(),
+                &mut walls_cache,
+            )
+        });
+        out.push((rows, seconds * 1e9 / rows as f64));
+    }
+    out
 }
 
 /// Prints the figures of [`time_systems`] as `prefix_key=value` lines.
@@ -599,6 +658,9 @@ pub struct PaperTiming {
     pub core: f64,
     /// Each step set inside the fastest run's steps, ns per ball per step ([`StepTiming`]).
     pub in_step: Vec<(&'static str, f64)>,
+    /// The force kernel alone on windows of the table ([`force_on_windows`]): rows, ns per
+    /// pair; at one thread only.
+    pub force_windows: Vec<(usize, f64)>,
 }
 
 /// The paper's CSB scene under uniaxial loading (scenarios/uniaxial.toml at `scale`): the
@@ -696,9 +758,18 @@ pub fn paper_timings(
                 }
                 last = Some(sim);
             }
-            let (pairs, systems, core) = match last.as_mut() {
-                Some(sim) => system_breakdown(sim),
-                None => (0, Vec::new(), 0.0),
+            let (pairs, systems, core, force_windows) = match last.as_mut() {
+                Some(sim) => {
+                    let (pairs, systems, core) = system_breakdown(sim);
+                    // one thread: a window of 20,000 rows is too few tasks for two
+                    let windows = if n == 1 {
+                        force_on_windows(sim, 200)
+                    } else {
+                        Vec::new()
+                    };
+                    (pairs, systems, core, windows)
+                }
+                None => (0, Vec::new(), 0.0, Vec::new()),
             };
             Ok(PaperTiming {
                 scale,
@@ -715,6 +786,7 @@ pub fn paper_timings(
                 systems,
                 core,
                 in_step,
+                force_windows,
             })
         })?;
         out.push(timing);
@@ -742,6 +814,12 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
     println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
     println!("{prefix}_listed_pairs={} (at the end)", t.pairs);
     print_systems(prefix, &t.systems, t.core);
+    for (rows, ns) in &t.force_windows {
+        println!(
+            "{prefix}_force_window_{rows}_ns_per_pair_step={ns:.2} (the kernel alone on the \
+             table's middle {rows} rows)"
+        );
+    }
     print_in_step(prefix, &t.in_step);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }

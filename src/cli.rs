@@ -164,6 +164,10 @@ pub enum Command {
         /// a speed knob only: every skin gives the same checksum.
         #[arg(long)]
         skin: Option<f64>,
+        /// Ball scales of the paper scene (default: 3.0, 1.5 and 1.0), so that one scale can
+        /// be timed alone; the ratio of scale 1.0 to 3.0 is printed when both are timed.
+        #[arg(long, value_delimiter = ',')]
+        scales: Vec<f64>,
     },
 }
 
@@ -222,9 +226,16 @@ pub fn main() -> ExitCode {
             warmup,
             out,
             skin,
+            scales,
         } => {
             let out = out.unwrap_or_else(|| PathBuf::from("out").join("bench"));
-            bench(&scene, &threads, steps, warmup.unwrap_or(200), &out, skin)
+            let options = BenchOptions {
+                warmup: warmup.unwrap_or(200),
+                out,
+                skin,
+                scales,
+            };
+            bench(&scene, &threads, steps, &options)
         }
         Command::Calibrate {
             scenario,
@@ -349,18 +360,42 @@ fn install_interrupt_handler() {
     }
 }
 
-fn bench(
-    scene: &str,
-    threads: &[usize],
-    steps: Option<u64>,
+/// The scene-specific knobs of `csbdem bench`.
+struct BenchOptions {
     warmup: u64,
-    out: &std::path::Path,
+    out: PathBuf,
     skin: Option<f64>,
-) -> ExitCode {
+    scales: Vec<f64>,
+}
+
+/// The paper scene's ball scales and their labels in the printed keys.
+const PAPER_SCALES: [(f64, &str); 3] = [(3.0, "s30"), (1.5, "s15"), (1.0, "s10")];
+
+fn bench(scene: &str, threads: &[usize], steps: Option<u64>, options: &BenchOptions) -> ExitCode {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (warmup, out, skin) = (options.warmup, options.out.as_path(), options.skin);
     if skin.is_some() && scene != "peer" {
         eprintln!("error: --skin applies to the peer scene only (`--scene peer`)");
         return ExitCode::from(2);
+    }
+    if !options.scales.is_empty() && scene != "paper" {
+        eprintln!("error: --scales applies to the paper scene only (`--scene paper`)");
+        return ExitCode::from(2);
+    }
+    let mut scales = Vec::new();
+    for &x in &options.scales {
+        match PAPER_SCALES.iter().find(|(s, _)| *s == x) {
+            Some(&(s, label)) => scales.push((s, label)),
+            None => {
+                eprintln!(
+                    "error: --scales: {x} is not a paper bench scale; allowed: 3.0, 1.5, 1.0"
+                );
+                return ExitCode::from(2);
+            }
+        }
+    }
+    if scales.is_empty() {
+        scales = PAPER_SCALES.to_vec();
     }
     let threads: Vec<usize> = if threads.is_empty() {
         vec![1, 2]
@@ -377,7 +412,7 @@ fn bench(
             let skin = skin.unwrap_or(crate::bench::PEER_SKIN);
             return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out, skin);
         }
-        "paper" => return bench_paper(root, &threads, steps.unwrap_or(500)),
+        "paper" => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
         _ => {
             eprintln!("error: unknown scene `{scene}`; scenes: core, peer, paper");
             return ExitCode::from(2);
@@ -419,9 +454,14 @@ const PAPER_BALL_STEPS: f64 = 5.0e7;
 /// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
 /// 3.0, 1.5 and 1.0, at each thread count; then how the time per ball-step changes from
 /// scale 3.0 to 1.0 (the issue asks for linear in N: within 20%).
-fn bench_paper(root: &std::path::Path, threads: &[usize], steps: u64) -> ExitCode {
+fn bench_paper(
+    root: &std::path::Path,
+    threads: &[usize],
+    steps: u64,
+    scales: &[(f64, &'static str)],
+) -> ExitCode {
     let mut per_scale: Vec<(&str, Vec<crate::bench::PaperTiming>)> = Vec::new();
-    for (scale, label) in [(3.0, "s30"), (1.5, "s15"), (1.0, "s10")] {
+    for &(scale, label) in scales {
         match crate::bench::paper_timings(root, scale, 3000, steps, threads, PAPER_BALL_STEPS) {
             Ok(ts) => {
                 for t in &ts {
@@ -435,7 +475,8 @@ fn bench_paper(root: &std::path::Path, threads: &[usize], steps: u64) -> ExitCod
             }
         }
     }
-    if let (Some((_, coarse)), Some((_, fine))) = (per_scale.first(), per_scale.last()) {
+    let timed = |label: &str| per_scale.iter().find(|(l, _)| *l == label).map(|(_, t)| t);
+    if let (Some(coarse), Some(fine)) = (timed("s30"), timed("s10")) {
         for (c, f) in coarse.iter().zip(fine) {
             println!(
                 "csbdem_paper_t{}_ns_per_particle_step_ratio_s10_over_s30={:.3}",

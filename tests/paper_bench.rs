@@ -27,3 +27,27 @@ fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
     );
     assert_eq!(more[0].checksum, timings[0].checksum);
 }
+
+/// `--scales` takes only the bench's scales, and only for the paper scene; a bad value is
+/// named with the allowed ones, before any work starts.
+#[test]
+fn bench_scales_outside_the_paper_scales_are_refused() {
+    let bench = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+            .arg("bench")
+            .args(args)
+            .output()
+            .expect("csbdem runs")
+    };
+    let odd = bench(&["--scene", "paper", "--scales", "3.0,2.0"]);
+    assert_eq!(odd.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&odd.stderr);
+    assert!(
+        err.contains("--scales") && err.contains("2 is not") && err.contains("3.0, 1.5, 1.0"),
+        "{err}"
+    );
+    assert!(odd.stdout.is_empty(), "nothing timed");
+    let peer = bench(&["--scene", "peer", "--scales", "1.0"]);
+    assert_eq!(peer.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&peer.stderr).contains("paper scene only"));
+}

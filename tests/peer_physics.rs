@@ -122,6 +122,37 @@ fn system_breakdown_reports_every_hot_system() {
     assert!((core - sum).abs() <= 1e-12 * core, "{core} against {sum}");
 }
 
+/// The kernel timed on a window of the table computes the window's rows and leaves the
+/// others as they were; a window as large as the table is not timed.
+#[test]
+fn force_windows_run_the_kernel_on_the_middle_rows_only() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sim = bench::peer_scene(root).expect("the peer scene");
+    bench::run_peer(&mut sim, 5, 20).expect("the run");
+    let forces = |sim: &mut csbdem::Simulation| -> Vec<csbdem::components::ContactForce> {
+        let mut q = sim.world.query::<&csbdem::components::ContactForce>();
+        q.iter(&sim.world).copied().collect()
+    };
+    let before = forces(&mut sim);
+    let pairs = before.len();
+    assert!(pairs > bench::FORCE_WINDOWS[0] && pairs < bench::FORCE_WINDOWS[1]);
+    let windows = bench::force_on_windows(&mut sim, 5);
+    assert_eq!(windows.len(), 1, "only the window smaller than the table");
+    let (rows, ns) = windows[0];
+    assert_eq!(rows, bench::FORCE_WINDOWS[0]);
+    assert!(ns.is_finite() && ns > 0.0, "{ns}");
+    let after = forces(&mut sim);
+    let start = (pairs - rows) / 2;
+    let changed = |r: std::ops::Range<usize>| r.filter(|&i| before[i] != after[i]).count();
+    assert_eq!(changed(0..start), 0, "rows before the window");
+    assert_eq!(changed(start + rows..pairs), 0, "rows after the window");
+    // the shear history moves on at every run, so touching contacts change their force
+    assert!(
+        changed(start..start + rows) > rows / 4,
+        "rows of the window"
+    );
+}
+
 /// Accumulation reads a ball's own contacts as one run of the table when the table is in
 /// `(a, b)` order (it is, after every rebuild); the ball forces and torques are the same
 /// bits as walking the ball's contact list entry by entry, which it falls back to otherwise.

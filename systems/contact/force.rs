@@ -91,10 +91,7 @@ pub type ContactQuery<'w, 's> = Query<
 >;
 
 /// Gathers the walls into a vector indexed by wall id.
-pub fn wall_snapshots(
-    walls: &Query<(&WallId, &WallPlane, &WallVelocity), With<Wall>>,
-    out: &mut Vec<Option<WallSnapshot>>,
-) {
+pub fn wall_snapshots(walls: &WallQuery, out: &mut Vec<Option<WallSnapshot>>) {
     out.clear();
     for (id, plane, velocity) in walls.iter() {
         let i = id.0 as usize;
@@ -111,14 +108,49 @@ pub fn wall_snapshots(
 /// Computes every contact force of this step (set [`crate::simulation::StepSystems::ContactForces`]).
 pub fn compute_contact_forces(
     balls: BallQuery,
-    walls: Query<(&WallId, &WallPlane, &WallVelocity), With<Wall>>,
+    walls: WallQuery,
     mut contacts: ContactQuery,
     models: Res<ContactModels>,
     features: Res<ModelFeatures>,
     time_step: Res<TimeStep>,
     mut wall_cache: Local<Vec<Option<WallSnapshot>>>,
 ) {
-    wall_snapshots(&walls, &mut wall_cache);
+    let scene = KernelScene {
+        models: &models,
+        features: *features,
+        dt: time_step.dt,
+    };
+    contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
+}
+
+/// Wall columns the kernel reads.
+pub type WallQuery<'w, 's> =
+    Query<'w, 's, (&'static WallId, &'static WallPlane, &'static WallVelocity), With<Wall>>;
+
+/// What the kernel needs of the scene besides the columns.
+#[derive(Clone, Copy)]
+pub struct KernelScene<'a> {
+    /// The contact models of the two groups.
+    pub models: &'a ContactModels,
+    /// What the scene pays for.
+    pub features: ModelFeatures,
+    /// Time step, s.
+    pub dt: f64,
+}
+
+/// The kernel over `rows` of the contact table (every row with `None`); the other rows keep
+/// their outputs. `csbdem bench --scene paper` times windows of a large table with it, which
+/// shows how much of a pair's cost comes from the table's size rather than its contacts
+/// (docs/performance.md, "Ninth session").
+pub fn contact_forces_on_rows(
+    balls: &BallQuery,
+    walls: &WallQuery,
+    contacts: &mut ContactQuery,
+    scene: KernelScene,
+    rows: Option<std::ops::Range<usize>>,
+    wall_cache: &mut Vec<Option<WallSnapshot>>,
+) {
+    wall_snapshots(walls, wall_cache);
     let Ok(ball_chunks) = balls.contiguous_iter() else {
         return;
     };
@@ -135,6 +167,9 @@ pub fn compute_contact_forces(
     else {
         return;
     };
+    let rows = rows.map_or(0..ends.len(), |r| {
+        r.start.min(ends.len())..r.end.min(ends.len())
+    });
     let balls = BallColumns {
         position,
         velocity,
@@ -143,20 +178,20 @@ pub fn compute_contact_forces(
         mass,
     };
     let columns = ContactColumns {
-        ends,
-        stiffness,
-        state: state.bypass_change_detection(),
-        reading: reading.bypass_change_detection(),
-        shear: shear.bypass_change_detection(),
-        force: force.bypass_change_detection(),
-        moments: moments.bypass_change_detection(),
+        ends: &ends[rows.clone()],
+        stiffness: &stiffness[rows.clone()],
+        state: &mut state.bypass_change_detection()[rows.clone()],
+        reading: &mut reading.bypass_change_detection()[rows.clone()],
+        shear: &mut shear.bypass_change_detection()[rows.clone()],
+        force: &mut force.bypass_change_detection()[rows.clone()],
+        moments: &mut moments.bypass_change_detection()[rows],
     };
     run_kernel(
         &balls,
-        &wall_cache,
-        &models,
-        *features,
-        time_step.dt,
+        wall_cache,
+        scene.models,
+        scene.features,
+        scene.dt,
         columns,
     );
 }
