@@ -224,6 +224,12 @@ pub fn time_systems(
     );
     scheds.push(("displacement_check", s));
     for (name, mut sched) in scheds {
+        if name == "accumulate" {
+            // on one thread the force kernel times above added the rows onto the balls; this
+            // times the pass accumulation makes when it has not (more than one thread)
+            sim.world
+                .insert_resource(crate::systems::accumulate::ForcesScattered(false));
+        }
         let (n, ns) = time_one(name, &mut sched, sim);
         if n != "displacement_check" {
             core += ns;

@@ -14,6 +14,12 @@ use crate::parallel::ROWS_PER_TASK;
 use crate::resources::ModelFeatures;
 use crate::table::single_chunk;
 
+/// Set by the force kernel when it has already added this step's rows onto the balls, in
+/// the order of this system's pass (one run of balls over the whole table, on one thread):
+/// accumulation then only sums the walls.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ForcesScattered(pub bool);
+
 /// Zeroes ball forces and torques and wall forces (set `ResetForces`).
 pub fn reset_forces(
     mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
@@ -52,6 +58,7 @@ pub fn accumulate_forces(
     mut walls: Query<(&WallId, &mut WallForce), With<Wall>>,
     adjacency: Res<ContactAdjacency>,
     features: Res<ModelFeatures>,
+    scattered: Option<Res<ForcesScattered>>,
 ) {
     let Ok(contact_chunks) = contacts.contiguous_iter() else {
         return;
@@ -79,7 +86,10 @@ pub fn accumulate_forces(
     };
     // runs only over a table in (a, b) order, and only if they cover the balls; otherwise
     // every ball gathers
-    if !adj.own_first.is_empty()
+    let added_by_kernel = scattered.is_some_and(|s| s.0);
+    if added_by_kernel {
+        // every row is already on the balls, in this pass's order
+    } else if !adj.own_first.is_empty()
         && adj.runs.first().is_some_and(|r| r.balls_start == 0)
         && adj
             .runs

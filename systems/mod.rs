@@ -31,6 +31,7 @@ pub struct ContactForcePlugin {
 impl Plugin for ContactForcePlugin {
     fn build(&self, sim: &mut Simulation) {
         sim.world.insert_resource(self.models);
+        sim.world.init_resource::<accumulate::ForcesScattered>();
         sim.add_systems(StepSystems::ResetForces, accumulate::reset_forces);
         sim.add_systems(
             StepSystems::ContactForces,

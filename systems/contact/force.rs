@@ -4,6 +4,8 @@
 //! Each contact reads its balls' rows directly from the ball columns and writes only its own
 //! row, so the result does not depend on the thread count. The kernel is compiled for each
 //! combination of shear, rotation and viscous damping, so a scene pays only for what it uses.
+//! On one thread, with one run of balls over the table, the kernel also does accumulation's
+//! pass, block by block in row order: the same sums, with the rows still in cache.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -17,6 +19,8 @@ use super::{compression_softening_bond, hooke_history, linear, linear_contact_bo
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{ModelFeatures, TimeStep};
+use crate::systems::accumulate::ForcesScattered;
+use crate::systems::broadphase::ContactAdjacency;
 use crate::table::single_chunk;
 
 /// A wall as the kernel needs it, indexed by wall id.
@@ -106,6 +110,12 @@ pub fn wall_snapshots(walls: &WallQuery, out: &mut Vec<Option<WallSnapshot>>) {
 }
 
 /// Computes every contact force of this step (set [`crate::simulation::StepSystems::ContactForces`]).
+///
+/// On one thread, when one run of balls covers the table ([`one_run_covers`]), the kernel also
+/// adds each block's rows onto the ball sums while they are in cache, as accumulation's pass
+/// would, and tells accumulation so ([`ForcesScattered`]): the moments then never go through
+/// the table (docs/performance.md, "Ninth session").
+#[allow(clippy::too_many_arguments)]
 pub fn compute_contact_forces(
     balls: BallQuery,
     walls: WallQuery,
@@ -114,13 +124,72 @@ pub fn compute_contact_forces(
     features: Res<ModelFeatures>,
     time_step: Res<TimeStep>,
     mut wall_cache: Local<Vec<Option<WallSnapshot>>>,
+    mut sums: Query<(&mut Force, &mut Torque), With<Ball>>,
+    adjacency: Option<Res<ContactAdjacency>>,
+    mut scattered: Option<ResMut<ForcesScattered>>,
 ) {
     let scene = KernelScene {
         models: &models,
         features: *features,
         dt: time_step.dt,
     };
-    contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
+    let Some(flag) = scattered.as_deref_mut() else {
+        contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
+        return;
+    };
+    flag.0 = false;
+    let rows = contacts.iter().len();
+    let one_run = rayon::current_num_threads() == 1
+        && adjacency
+            .as_deref()
+            .is_some_and(|adj| one_run_covers(adj, sums.iter().len(), rows));
+    if !one_run {
+        contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
+        return;
+    }
+    let Some((mut force, mut torque)) = sums
+        .contiguous_iter_mut()
+        .ok()
+        .and_then(|c| single_chunk(c, "balls"))
+    else {
+        contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
+        return;
+    };
+    let sums = BallSums {
+        force: force.bypass_change_detection(),
+        torque: torque.bypass_change_detection(),
+    };
+    flag.0 = kernel_on(
+        &balls,
+        &walls,
+        &mut contacts,
+        scene,
+        None,
+        Some(sums),
+        &mut wall_cache,
+    );
+}
+
+/// Whether one [`BallRun`](crate::systems::broadphase::BallRun) holds every ball and every
+/// row of a table in `(a, b)` order with no ball gathering: then one pass over the rows in
+/// row order gives every ball its list's sums.
+pub fn one_run_covers(adj: &ContactAdjacency, balls: usize, rows: usize) -> bool {
+    !adj.own_first.is_empty()
+        && adj.offsets.len() == balls + 1
+        && matches!(adj.runs.as_slice(), [run]
+            if run.balls_start == 0
+                && run.interior == 0
+                && run.balls_end as usize == balls
+                && run.rows_start == 0
+                && run.rows_end as usize == rows)
+}
+
+/// The ball sums the kernel adds its rows onto, in row order.
+pub struct BallSums<'a> {
+    /// Ball forces.
+    pub force: &'a mut [Force],
+    /// Ball torques.
+    pub torque: &'a mut [Torque],
 }
 
 /// Wall columns the kernel reads.
@@ -150,22 +219,36 @@ pub fn contact_forces_on_rows(
     rows: Option<std::ops::Range<usize>>,
     wall_cache: &mut Vec<Option<WallSnapshot>>,
 ) {
+    kernel_on(balls, walls, contacts, scene, rows, None, wall_cache);
+}
+
+/// The kernel over `rows` (every row with `None`), adding onto `sums` if given; whether it
+/// ran (a world without balls or contacts has nothing to run).
+fn kernel_on(
+    balls: &BallQuery,
+    walls: &WallQuery,
+    contacts: &mut ContactQuery,
+    scene: KernelScene,
+    rows: Option<std::ops::Range<usize>>,
+    sums: Option<BallSums>,
+    wall_cache: &mut Vec<Option<WallSnapshot>>,
+) -> bool {
     wall_snapshots(walls, wall_cache);
     let Ok(ball_chunks) = balls.contiguous_iter() else {
-        return;
+        return false;
     };
     let Some((position, velocity, angular_velocity, radius, mass)) =
         single_chunk(ball_chunks, "balls")
     else {
-        return;
+        return false;
     };
     let Ok(contact_chunks) = contacts.contiguous_iter_mut() else {
-        return;
+        return false;
     };
     let Some((ends, stiffness, mut state, mut reading, mut shear, mut force, mut moments)) =
         single_chunk(contact_chunks, "contacts")
     else {
-        return;
+        return false;
     };
     let rows = rows.map_or(0..ends.len(), |r| {
         r.start.min(ends.len())..r.end.min(ends.len())
@@ -193,10 +276,15 @@ pub fn contact_forces_on_rows(
         scene.features,
         scene.dt,
         columns,
+        sums,
     );
+    true
 }
 
 /// Dispatches once per step to the kernel compiled for the scene's features.
+///
+/// With `sums`, the rows go through in one task and each block's rows are added onto the
+/// balls' sums in row order ([`for_each_block_adding`]); the moment column is not written.
 pub fn run_kernel(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -204,13 +292,14 @@ pub fn run_kernel(
     features: ModelFeatures,
     dt: f64,
     columns: ContactColumns,
+    sums: Option<BallSums>,
 ) {
     if let (ContactModel::HookeHistory(bb), ContactModel::HookeHistory(bw)) =
         (&models.ball_ball, &models.ball_wall)
     {
         match features.rotation {
-            false => hooke_kernel::<false>(balls, walls, (bb, bw), dt, columns),
-            true => hooke_kernel::<true>(balls, walls, (bb, bw), dt, columns),
+            false => hooke_kernel::<false>(balls, walls, (bb, bw), dt, columns, sums),
+            true => hooke_kernel::<true>(balls, walls, (bb, bw), dt, columns, sums),
         }
         return;
     }
@@ -218,14 +307,22 @@ pub fn run_kernel(
     // the Hooke-history law reads velocities and keeps a history whatever the features say
     let shear = features.shear || models.has_hooke_history();
     match (shear, features.rotation, viscous) {
-        (false, false, false) => kernel::<false, false, false>(balls, walls, models, dt, columns),
-        (false, false, true) => kernel::<false, false, true>(balls, walls, models, dt, columns),
-        (true, false, false) => kernel::<true, false, false>(balls, walls, models, dt, columns),
-        (true, false, true) => kernel::<true, false, true>(balls, walls, models, dt, columns),
-        (false, true, false) => kernel::<false, true, false>(balls, walls, models, dt, columns),
-        (false, true, true) => kernel::<false, true, true>(balls, walls, models, dt, columns),
-        (true, true, false) => kernel::<true, true, false>(balls, walls, models, dt, columns),
-        (true, true, true) => kernel::<true, true, true>(balls, walls, models, dt, columns),
+        (false, false, false) => {
+            kernel::<false, false, false>(balls, walls, models, dt, columns, sums)
+        }
+        (false, false, true) => {
+            kernel::<false, false, true>(balls, walls, models, dt, columns, sums)
+        }
+        (true, false, false) => {
+            kernel::<true, false, false>(balls, walls, models, dt, columns, sums)
+        }
+        (true, false, true) => kernel::<true, false, true>(balls, walls, models, dt, columns, sums),
+        (false, true, false) => {
+            kernel::<false, true, false>(balls, walls, models, dt, columns, sums)
+        }
+        (false, true, true) => kernel::<false, true, true>(balls, walls, models, dt, columns, sums),
+        (true, true, false) => kernel::<true, true, false>(balls, walls, models, dt, columns, sums),
+        (true, true, true) => kernel::<true, true, true>(balls, walls, models, dt, columns, sums),
     }
 }
 
@@ -235,8 +332,9 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     models: &ContactModels,
     dt: f64,
     columns: ContactColumns,
+    sums: Option<BallSums>,
 ) {
-    for_each_block(columns, |ends, stiffness, scratch, mut out| {
+    blocks::<ROTATION>(columns, sums, |ends, stiffness, scratch, mut out| {
         let separations = block_separations(balls, walls, ends, &mut scratch.separations);
         for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
             contact::<SHEAR, ROTATION, VISCOUS>(
@@ -268,8 +366,9 @@ fn hooke_kernel<const ROTATION: bool>(
     params: HookePair,
     dt: f64,
     columns: ContactColumns,
+    sums: Option<BallSums>,
 ) {
-    for_each_block(columns, |ends, _, scratch, out| {
+    blocks::<ROTATION>(columns, sums, |ends, _, scratch, out| {
         hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
     });
 }
@@ -398,6 +497,69 @@ fn for_each_block(
                 }
             },
         );
+}
+
+/// Runs `block` on every block of the table: in parallel tasks ([`for_each_block`]), or
+/// with `sums` in one task that adds each block onto them ([`for_each_block_adding`]).
+#[inline(always)]
+fn blocks<const ROTATION: bool>(
+    columns: ContactColumns,
+    sums: Option<BallSums>,
+    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync,
+) {
+    match sums {
+        None => for_each_block(columns, block),
+        Some(sums) => for_each_block_adding::<ROTATION>(columns, sums, block),
+    }
+}
+
+/// Runs `block` on every block of [`BLOCK`] rows in row order, in one task, and after each
+/// block adds its rows onto the balls' sums as accumulation's pass over one run adds them
+/// (`accumulate_run` in systems/accumulate.rs): body 1 takes minus the force and its moment,
+/// a ball body 2 the force and its moment, row by row. So every ball gets its list's sums in
+/// its list's order, the same bits, while the block's rows are still in cache; the moments
+/// stay in a block-sized buffer instead of the table's column.
+fn for_each_block_adding<const ROTATION: bool>(
+    columns: ContactColumns,
+    sums: BallSums,
+    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
+) {
+    let mut scratch = BlockScratch {
+        separations: [Separation::default(); BLOCK],
+        touching: [0; BLOCK],
+    };
+    let mut moments = [ContactMoments::default(); BLOCK];
+    let n = columns.ends.len();
+    for start in (0..n).step_by(BLOCK) {
+        let rows = start..(start + BLOCK).min(n);
+        let ends = &columns.ends[rows.clone()];
+        block(
+            ends,
+            &columns.stiffness[rows.clone()],
+            &mut scratch,
+            BlockOutputs {
+                state: &mut columns.state[rows.clone()],
+                reading: &mut columns.reading[rows.clone()],
+                shear: &mut columns.shear[rows.clone()],
+                force: &mut columns.force[rows.clone()],
+                moments: &mut moments[..ends.len()],
+            },
+        );
+        for ((e, f), m) in ends.iter().zip(&columns.force[rows]).zip(&moments) {
+            let a = e.a as usize;
+            sums.force[a].0 -= f.0;
+            if ROTATION {
+                sums.torque[a].0 += m.on_a;
+            }
+            if !e.is_wall() {
+                let b = e.b as usize;
+                sums.force[b].0 += f.0;
+                if ROTATION {
+                    sums.torque[b].0 += m.on_b;
+                }
+            }
+        }
+    }
 }
 
 /// A task's working space for one block at a time, made once per task.
@@ -822,6 +984,21 @@ mod tests {
 
     /// Two steps of the scene, through the Hooke kernel or the general one.
     fn run(s: &Scene, rotation: bool, general: bool, viscous: bool) -> Outputs {
+        run_adding(s, rotation, general, viscous, false).0
+    }
+
+    /// [`run`], whose second step adds its rows onto ball sums if `adding`; returns the
+    /// sums too (zero if not adding).
+    fn run_adding(
+        s: &Scene,
+        rotation: bool,
+        general: bool,
+        viscous: bool,
+        adding: bool,
+    ) -> (Outputs, Vec<Force>, Vec<Torque>) {
+        let n = s.position.len();
+        let mut ball_force = vec![Force::default(); n];
+        let mut ball_torque = vec![Torque::default(); n];
         let law = hooke_history::HookeHistoryParams {
             kn: 1e4,
             kt: 7e3,
@@ -867,7 +1044,11 @@ mod tests {
             vec![ContactMoments::default(); rows],
         );
         // two steps, so the second reads the history the first wrote
-        for _ in 0..2 {
+        for step in 0..2 {
+            let sums = (adding && step == 1).then(|| BallSums {
+                force: &mut ball_force,
+                torque: &mut ball_torque,
+            });
             let columns = ContactColumns {
                 ends: &s.ends,
                 stiffness: &s.stiffness,
@@ -880,23 +1061,85 @@ mod tests {
             let dt = 1e-7;
             let hooke = (&law, &wall_law);
             match (general, rotation, viscous) {
-                (false, false, _) => hooke_kernel::<false>(&balls, &walls, hooke, dt, columns),
-                (false, true, _) => hooke_kernel::<true>(&balls, &walls, hooke, dt, columns),
+                (false, false, _) => {
+                    hooke_kernel::<false>(&balls, &walls, hooke, dt, columns, sums)
+                }
+                (false, true, _) => hooke_kernel::<true>(&balls, &walls, hooke, dt, columns, sums),
                 (true, false, false) => {
-                    kernel::<true, false, false>(&balls, &walls, &models, dt, columns)
+                    kernel::<true, false, false>(&balls, &walls, &models, dt, columns, sums)
                 }
                 (true, false, true) => {
-                    kernel::<true, false, true>(&balls, &walls, &models, dt, columns)
+                    kernel::<true, false, true>(&balls, &walls, &models, dt, columns, sums)
                 }
                 (true, true, false) => {
-                    kernel::<true, true, false>(&balls, &walls, &models, dt, columns)
+                    kernel::<true, true, false>(&balls, &walls, &models, dt, columns, sums)
                 }
                 (true, true, true) => {
-                    kernel::<true, true, true>(&balls, &walls, &models, dt, columns)
+                    kernel::<true, true, true>(&balls, &walls, &models, dt, columns, sums)
                 }
             }
         }
-        out
+        (out, ball_force, ball_torque)
+    }
+
+    /// The kernel that adds its rows onto the ball sums gives each contact the outputs of the
+    /// kernel that does not (but the moment column, which it leaves alone), and each ball
+    /// the sums of accumulation's pass over the rows in row order, bit for bit: for the
+    /// Hooke kernel with its lanes and the general one, with and without rotation.
+    #[test]
+    fn adding_rows_onto_the_balls_gives_the_bits_of_the_pass_after_the_kernel() {
+        let s = scene();
+        for (general, rotation, viscous) in [
+            (false, false, false),
+            (false, true, false),
+            (true, false, true),
+            (true, true, false),
+            (true, true, true),
+        ] {
+            let case = format!("general {general}, rotation {rotation}, viscous {viscous}");
+            let (stored, ..) = run_adding(&s, rotation, general, viscous, false);
+            let (added, force, torque) = run_adding(&s, rotation, general, viscous, true);
+            let mut b = bits(&stored);
+            let mut c = bits(&added);
+            // the moments are the last six words of each row's bits
+            let words = b.len() / s.ends.len();
+            for row in (0..s.ends.len()).rev() {
+                let moments = row * words + words - 6..row * words + words;
+                b.drain(moments.clone());
+                c.drain(moments);
+            }
+            assert_eq!(b, c, "{case}: contact outputs");
+            // accumulation's pass over one run: rows in row order onto both balls
+            let n = s.position.len();
+            let (mut f, mut t) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+            for (row, e) in s.ends.iter().enumerate() {
+                let (cf, cm) = (stored.3[row].0, stored.4[row]);
+                f[e.a as usize] -= cf;
+                t[e.a as usize] += cm.on_a;
+                if !e.is_wall() {
+                    f[e.b as usize] += cf;
+                    t[e.b as usize] += cm.on_b;
+                }
+            }
+            for i in 0..n {
+                assert_eq!(
+                    force[i].0.to_array().map(f64::to_bits),
+                    f[i].to_array().map(f64::to_bits),
+                    "{case}: force on ball {i}"
+                );
+                let expected = if rotation { t[i] } else { DVec3::ZERO };
+                assert_eq!(
+                    torque[i].0.to_array().map(f64::to_bits),
+                    expected.to_array().map(f64::to_bits),
+                    "{case}: torque on ball {i}"
+                );
+            }
+            let loaded = f.iter().filter(|x| **x != DVec3::ZERO).count();
+            assert!(
+                loaded > n / 2,
+                "{case}: {loaded} of {n} balls have forces to add"
+            );
+        }
     }
 
     fn bits(o: &Outputs) -> Vec<u64> {
