@@ -334,21 +334,50 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     columns: ContactColumns,
     sums: Option<BallSums>,
 ) {
-    blocks::<ROTATION>(columns, sums, |ends, stiffness, scratch, mut out| {
-        let separations = block_separations(balls, walls, ends, &mut scratch.separations);
-        for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
-            contact::<SHEAR, ROTATION, VISCOUS>(
-                balls,
-                walls,
-                models,
-                dt,
-                *e,
-                stiffness[i],
-                *g,
-                out.row(i),
-            );
+    // a closure for each driver, each called from one place, so that each is inlined into
+    // its loop: one closure for both made the parallel kernel 5% slower at 2 threads
+    match sums {
+        None => for_each_block(columns, |ends, stiffness, scratch, out| {
+            general_block::<SHEAR, ROTATION, VISCOUS>(
+                balls, walls, models, dt, ends, stiffness, scratch, out,
+            )
+        }),
+        Some(sums) => {
+            for_each_block_adding::<ROTATION>(columns, sums, |ends, stiffness, scratch, out| {
+                general_block::<SHEAR, ROTATION, VISCOUS>(
+                    balls, walls, models, dt, ends, stiffness, scratch, out,
+                )
+            })
         }
-    });
+    }
+}
+
+/// One block of the general kernel: the separations, then each contact's law.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    models: &ContactModels,
+    dt: f64,
+    ends: &[ContactEnds],
+    stiffness: &[ContactStiffness],
+    scratch: &mut BlockScratch,
+    mut out: BlockOutputs,
+) {
+    let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+    for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
+        contact::<SHEAR, ROTATION, VISCOUS>(
+            balls,
+            walls,
+            models,
+            dt,
+            *e,
+            stiffness[i],
+            *g,
+            out.row(i),
+        );
+    }
 }
 
 /// The Hooke-history law of both groups, bundled for the kernel.
@@ -368,9 +397,15 @@ fn hooke_kernel<const ROTATION: bool>(
     columns: ContactColumns,
     sums: Option<BallSums>,
 ) {
-    blocks::<ROTATION>(columns, sums, |ends, _, scratch, out| {
-        hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
-    });
+    // a closure for each driver, as in `kernel`
+    match sums {
+        None => for_each_block(columns, |ends, _, scratch, out| {
+            hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
+        }),
+        Some(sums) => for_each_block_adding::<ROTATION>(columns, sums, |ends, _, scratch, out| {
+            hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
+        }),
+    }
 }
 
 /// One block of the Hooke kernel. Walls, gaps and the block's last few touching contacts
@@ -497,20 +532,6 @@ fn for_each_block(
                 }
             },
         );
-}
-
-/// Runs `block` on every block of the table: in parallel tasks ([`for_each_block`]), or
-/// with `sums` in one task that adds each block onto them ([`for_each_block_adding`]).
-#[inline(always)]
-fn blocks<const ROTATION: bool>(
-    columns: ContactColumns,
-    sums: Option<BallSums>,
-    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync,
-) {
-    match sums {
-        None => for_each_block(columns, block),
-        Some(sums) => for_each_block_adding::<ROTATION>(columns, sums, block),
-    }
 }
 
 /// Runs `block` on every block of [`BLOCK`] rows in row order, in one task, and after each
