@@ -284,7 +284,7 @@ fn kernel_on(
 /// Dispatches once per step to the kernel compiled for the scene's features.
 ///
 /// With `sums`, the rows go through in one task and each block's rows are added onto the
-/// balls' sums in row order ([`for_each_block_adding`]); the moment column is not written.
+/// balls' sums in row order (`for_each_block_adding`); the moment column is not written.
 pub fn run_kernel(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -335,7 +335,8 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     sums: Option<BallSums>,
 ) {
     // a closure for each driver, each called from one place, so that each is inlined into
-    // its loop: one closure for both made the parallel kernel 5% slower at 2 threads
+    // its loop: with one closure for both, the parallel kernel timed about 6% slower at 2
+    // threads (docs/performance.md, "Ninth session")
     match sums {
         None => for_each_block(columns, |ends, stiffness, scratch, out| {
             general_block::<SHEAR, ROTATION, VISCOUS>(
