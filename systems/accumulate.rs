@@ -16,7 +16,7 @@ use crate::table::single_chunk;
 
 /// Set by the force kernel when it has already added this step's rows onto the balls, in
 /// the order of this system's pass (one run of balls over the whole table, on one thread):
-/// accumulation then only sums the walls.
+/// accumulation then only sums the walls, and clears it.
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ForcesScattered(pub bool);
 
@@ -58,7 +58,7 @@ pub fn accumulate_forces(
     mut walls: Query<(&WallId, &mut WallForce), With<Wall>>,
     adjacency: Res<ContactAdjacency>,
     features: Res<ModelFeatures>,
-    scattered: Option<Res<ForcesScattered>>,
+    mut scattered: Option<ResMut<ForcesScattered>>,
 ) {
     let Ok(contact_chunks) = contacts.contiguous_iter() else {
         return;
@@ -86,7 +86,10 @@ pub fn accumulate_forces(
     };
     // runs only over a table in (a, b) order, and only if they cover the balls; otherwise
     // every ball gathers
-    let added_by_kernel = scattered.is_some_and(|s| s.0);
+    // used once: accumulation run again without the kernel (a bench, a test) makes its pass
+    let added_by_kernel = scattered
+        .as_deref_mut()
+        .is_some_and(|s| std::mem::take(&mut s.0));
     if added_by_kernel {
         // every row is already on the balls, in this pass's order
     } else if !adj.own_first.is_empty()

@@ -156,6 +156,8 @@ fn force_windows_run_the_kernel_on_the_middle_rows_only() {
 /// Accumulation reads a ball's own contacts as one run of the table when the table is in
 /// `(a, b)` order (it is, after every rebuild); the ball forces and torques are the same
 /// bits as walking the ball's contact list entry by entry, which it falls back to otherwise.
+/// On one thread the kernel makes that pass inside the step: accumulation run alone after
+/// the step gives the step's sums again (the contact columns, moments too, are current).
 #[test]
 fn accumulation_over_own_rows_gives_the_bits_of_the_list_walk() {
     use bevy_ecs::prelude::*;
@@ -163,38 +165,54 @@ fn accumulation_over_own_rows_gives_the_bits_of_the_list_walk() {
     use csbdem::systems::accumulate::{accumulate_forces, reset_forces};
     use csbdem::systems::broadphase::ContactAdjacency;
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut sim = bench::peer_scene(root).expect("the peer scene");
-    bench::run_peer(&mut sim, 5, 20).expect("the run");
-    let mut accumulate = Schedule::default();
-    accumulate.add_systems((reset_forces, accumulate_forces).chain());
-    let mut forces = |sim: &mut csbdem::Simulation| -> Vec<[u64; 6]> {
-        accumulate.run(&mut sim.world);
-        let mut q = sim.world.query_filtered::<(&Force, &Torque), With<Ball>>();
-        q.iter(&sim.world)
-            .map(|(f, t)| [f.0.x, f.0.y, f.0.z, t.0.x, t.0.y, t.0.z].map(f64::to_bits))
-            .collect()
-    };
-    assert!(
-        !sim.world
-            .resource::<ContactAdjacency>()
-            .own_first
-            .is_empty(),
-        "the rebuilt table is in (a, b) order"
-    );
-    let own_rows = forces(&mut sim);
-    sim.world
-        .resource_mut::<ContactAdjacency>()
-        .own_first
-        .clear();
-    let list_walk = forces(&mut sim);
-    assert_eq!(own_rows.len(), 33_000);
-    assert!(
-        own_rows.iter().any(|f| f[..3] != [0; 3]),
-        "forces are not all zero"
-    );
-    assert!(
-        own_rows.iter().any(|f| f[3..] != [0; 3]),
-        "torques are not all zero"
-    );
-    assert!(own_rows == list_walk, "the two walks differ");
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("a pool");
+        pool.install(|| {
+            let mut sim = bench::peer_scene(root).expect("the peer scene");
+            bench::run_peer(&mut sim, 5, 20).expect("the run");
+            let sums = |sim: &mut csbdem::Simulation| -> Vec<[u64; 6]> {
+                let mut q = sim.world.query_filtered::<(&Force, &Torque), With<Ball>>();
+                q.iter(&sim.world)
+                    .map(|(f, t)| [f.0.x, f.0.y, f.0.z, t.0.x, t.0.y, t.0.z].map(f64::to_bits))
+                    .collect()
+            };
+            let mut accumulate = Schedule::default();
+            accumulate.add_systems((reset_forces, accumulate_forces).chain());
+            let mut forces = |sim: &mut csbdem::Simulation| -> Vec<[u64; 6]> {
+                accumulate.run(&mut sim.world);
+                sums(sim)
+            };
+            assert!(
+                !sim.world
+                    .resource::<ContactAdjacency>()
+                    .own_first
+                    .is_empty(),
+                "the rebuilt table is in (a, b) order"
+            );
+            let in_step = sums(&mut sim);
+            let own_rows = forces(&mut sim);
+            sim.world
+                .resource_mut::<ContactAdjacency>()
+                .own_first
+                .clear();
+            let list_walk = forces(&mut sim);
+            assert_eq!(own_rows.len(), 33_000);
+            assert!(
+                own_rows.iter().any(|f| f[..3] != [0; 3]),
+                "{threads} threads: forces are not all zero"
+            );
+            assert!(
+                own_rows.iter().any(|f| f[3..] != [0; 3]),
+                "{threads} threads: torques are not all zero"
+            );
+            assert!(own_rows == in_step, "{threads} threads: the step's sums");
+            assert!(
+                own_rows == list_walk,
+                "{threads} threads: the two walks differ"
+            );
+        });
+    }
 }

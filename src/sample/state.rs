@@ -125,8 +125,7 @@ pub struct ContactColumns {
     pub shear: Vec<ShearForce>,
     /// Force of the last step, N.
     pub force: Vec<ContactForce>,
-    /// Moments, N m: saved as zeros, since every step rewrites them before accumulation
-    /// reads them, and on one thread they never go through the column.
+    /// Moments of the last step, N m.
     pub moments: Vec<ContactMoments>,
 }
 
@@ -323,10 +322,7 @@ impl SampleState {
             contacts.reading = r.to_vec();
             contacts.shear = sh.to_vec();
             contacts.force = f.to_vec();
-            // zeros: only accumulation reads the moments, in the step that writes them, and
-            // on one thread the kernel adds them onto the balls without the column
-            // (`for_each_block_adding`), so what the column holds depends on the thread count
-            contacts.moments = vec![ContactMoments::default(); m.len()];
+            contacts.moments = m.to_vec();
         }
 
         let neighbors = match (

@@ -113,8 +113,8 @@ pub fn wall_snapshots(walls: &WallQuery, out: &mut Vec<Option<WallSnapshot>>) {
 ///
 /// On one thread, when one run of balls covers the table ([`one_run_covers`]), the kernel also
 /// adds each block's rows onto the ball sums while they are in cache, as accumulation's pass
-/// would, and tells accumulation so ([`ForcesScattered`]): the moments then never go through
-/// the table (docs/performance.md, "Ninth session").
+/// would, and tells accumulation so ([`ForcesScattered`]) (docs/performance.md, "Ninth
+/// session").
 #[allow(clippy::too_many_arguments)]
 pub fn compute_contact_forces(
     balls: BallQuery,
@@ -284,7 +284,7 @@ fn kernel_on(
 /// Dispatches once per step to the kernel compiled for the scene's features.
 ///
 /// With `sums`, the rows go through in one task and each block's rows are added onto the
-/// balls' sums in row order (`for_each_block_adding`); the moment column is not written.
+/// balls' sums in row order (`for_each_block_adding`).
 pub fn run_kernel(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -539,8 +539,9 @@ fn for_each_block(
 /// block adds its rows onto the balls' sums as accumulation's pass over one run adds them
 /// (`accumulate_run` in systems/accumulate.rs): body 1 takes minus the force and its moment,
 /// a ball body 2 the force and its moment, row by row. So every ball gets its list's sums in
-/// its list's order, the same bits, while the block's rows are still in cache; the moments
-/// stay in a block-sized buffer instead of the table's column.
+/// its list's order, the same bits, while the block's rows are still in cache. The moments
+/// are stored in the table too, so that the column holds this step's moments on any thread
+/// count (accumulation run alone reads it).
 fn for_each_block_adding<const ROTATION: bool>(
     columns: ContactColumns,
     sums: BallSums,
@@ -550,7 +551,6 @@ fn for_each_block_adding<const ROTATION: bool>(
         separations: [Separation::default(); BLOCK],
         touching: [0; BLOCK],
     };
-    let mut moments = [ContactMoments::default(); BLOCK];
     let n = columns.ends.len();
     for start in (0..n).step_by(BLOCK) {
         let rows = start..(start + BLOCK).min(n);
@@ -564,10 +564,11 @@ fn for_each_block_adding<const ROTATION: bool>(
                 reading: &mut columns.reading[rows.clone()],
                 shear: &mut columns.shear[rows.clone()],
                 force: &mut columns.force[rows.clone()],
-                moments: &mut moments[..ends.len()],
+                moments: &mut columns.moments[rows.clone()],
             },
         );
-        for ((e, f), m) in ends.iter().zip(&columns.force[rows]).zip(&moments) {
+        let moments = &columns.moments[rows.clone()];
+        for ((e, f), m) in ends.iter().zip(&columns.force[rows]).zip(moments) {
             let a = e.a as usize;
             sums.force[a].0 -= f.0;
             if ROTATION {
