@@ -1106,9 +1106,9 @@ mod tests {
     }
 
     /// The kernel that adds its rows onto the ball sums gives each contact the outputs of the
-    /// kernel that does not (but the moment column, which it leaves alone), and each ball
-    /// the sums of accumulation's pass over the rows in row order, bit for bit: for the
-    /// Hooke kernel with its lanes and the general one, with and without rotation.
+    /// kernel that does not, moments included, and each ball the sums of accumulation's pass
+    /// over the rows in row order, bit for bit: for the Hooke kernel with its lanes and the
+    /// general one, with and without rotation.
     #[test]
     fn adding_rows_onto_the_balls_gives_the_bits_of_the_pass_after_the_kernel() {
         let s = scene();
@@ -1122,15 +1122,8 @@ mod tests {
             let case = format!("general {general}, rotation {rotation}, viscous {viscous}");
             let (stored, ..) = run_adding(&s, rotation, general, viscous, false);
             let (added, force, torque) = run_adding(&s, rotation, general, viscous, true);
-            let mut b = bits(&stored);
-            let mut c = bits(&added);
-            // the moments are the last six words of each row's bits
-            let words = b.len() / s.ends.len();
-            for row in (0..s.ends.len()).rev() {
-                let moments = row * words + words - 6..row * words + words;
-                b.drain(moments.clone());
-                c.drain(moments);
-            }
+            // every output column, the moments too (accumulation run alone reads them)
+            let (b, c) = (bits(&stored), bits(&added));
             assert_eq!(b, c, "{case}: contact outputs");
             // accumulation's pass over one run: rows in row order onto both balls
             let n = s.position.len();
