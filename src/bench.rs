@@ -273,7 +273,8 @@ pub const FORCE_WINDOWS: [usize; 2] = [20_000, 200_000];
 /// for each size in [`FORCE_WINDOWS`] smaller than the table, its middle rows, `reps` runs in
 /// five batches (the fastest). The pairs are of the same sample as the whole table's, so a
 /// window that costs less per pair than the table shows what the table's size costs, apart
-/// from its mix of contacts. The state's contact outputs change; the balls do not move.
+/// from its mix of contacts. The window's contact rows move on (outputs, shear history); the
+/// balls do not move.
 pub fn force_on_windows(sim: &mut Simulation, reps: u64) -> Vec<(usize, f64)> {
     use crate::systems::contact::force::{self, KernelScene};
     use bevy_ecs::system::SystemState;

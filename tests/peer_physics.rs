@@ -45,15 +45,20 @@ fn peer_history_matches_lammps_2021_within_one_percent() {
     assert_eq!(compared, STEPS / 100);
 }
 
+/// Runs `f` in a pool of `threads` threads, as `csbdem bench --threads` does.
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a pool")
+        .install(f)
+}
+
 #[test]
 fn peer_scene_is_the_same_on_one_and_two_threads() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("a pool");
-        pool.install(|| {
+        in_pool(threads, || {
             let mut sim = bench::peer_scene(root).expect("the peer scene");
             bench::run_peer(&mut sim, 5, 20).expect("the run")
         })
@@ -166,11 +171,7 @@ fn accumulation_over_own_rows_gives_the_bits_of_the_list_walk() {
     use csbdem::systems::broadphase::ContactAdjacency;
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     for threads in [1, 2] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("a pool");
-        pool.install(|| {
+        in_pool(threads, || {
             let mut sim = bench::peer_scene(root).expect("the peer scene");
             bench::run_peer(&mut sim, 5, 20).expect("the run");
             let sums = |sim: &mut csbdem::Simulation| -> Vec<[u64; 6]> {

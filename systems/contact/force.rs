@@ -138,11 +138,10 @@ pub fn compute_contact_forces(
         return;
     };
     flag.0 = false;
-    let rows = contacts.iter().len();
     let one_run = rayon::current_num_threads() == 1
         && adjacency
             .as_deref()
-            .is_some_and(|adj| one_run_covers(adj, sums.iter().len(), rows));
+            .is_some_and(|adj| one_run_covers(adj, sums.iter().len(), contacts.iter().len()));
     if !one_run {
         contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
         return;
