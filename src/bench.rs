@@ -225,8 +225,9 @@ pub fn time_systems(
     scheds.push(("displacement_check", s));
     for (name, mut sched) in scheds {
         if name == "accumulate" {
-            // on one thread the force kernel times above added the rows onto the balls; this
-            // times the pass accumulation makes when it has not (more than one thread)
+            // the force kernel timed above added each run's rows onto its balls; this times
+            // the pass accumulation makes when the kernel has not (a world without
+            // `ForcesScattered`, or runs dropped), so `core` counts that pass twice
             sim.world
                 .insert_resource(crate::systems::accumulate::ForcesScattered(false));
         }

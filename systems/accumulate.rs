@@ -2,7 +2,9 @@
 //! in the adjacency built at the last rebuild), in parallel and without atomics, so the sums
 //! are the same bits on any number of threads. In a table in `(a, b)` order most balls take
 //! their rows' forces in one pass over their run's rows, which visits each list in its own
-//! order ([`BallRun`]); the others gather their lists. Walls sum their contacts too.
+//! order ([`BallRun`]); the others, the runs' heads, gather their lists. In a step the
+//! force kernel makes that pass itself, block by block while the rows are in cache
+//! ([`ForcesScattered`]), and this system gathers the heads. Walls sum their contacts too.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -14,9 +16,10 @@ use crate::parallel::ROWS_PER_TASK;
 use crate::resources::ModelFeatures;
 use crate::table::single_chunk;
 
-/// Set by the force kernel when it has already added this step's rows onto the balls, in
-/// the order of this system's pass (one run of balls over the whole table, on one thread):
-/// accumulation then only sums the walls, and clears it.
+/// Set by the force kernel when it has already added this step's rows onto the interior
+/// balls of every [`BallRun`], as this system's pass over each run would ([`add_run_rows`]):
+/// accumulation then only gathers the lists of the runs' heads (the balls before each
+/// run's interior) and sums the walls, and clears it.
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ForcesScattered(pub bool);
 
@@ -50,8 +53,9 @@ pub fn reset_forces(
 /// In a table in `(a, b)` order, each [`BallRun`] is one task. Its interior balls take their
 /// rows' forces as the rows come, in row order: one pass over the run's rows, which a
 /// ball's gathered list would visit in the same order, so the sums are the same bits. The
-/// run's first balls, which rows of the run before can touch, gather their lists
-/// (`gathered`). Tables in another order gather every ball. Walls sum their contacts too.
+/// run's heads, its first balls, which rows of the run before can touch, gather their lists
+/// (`gathered`). After the force kernel's pass ([`ForcesScattered`]) only the heads gather.
+/// Tables in another order gather every ball. Walls sum their contacts beside the balls.
 pub fn accumulate_forces(
     mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
     contacts: Query<(&ContactEnds, &ContactForce, &ContactMoments), With<Contact>>,
@@ -90,43 +94,67 @@ pub fn accumulate_forces(
     let added_by_kernel = scattered
         .as_deref_mut()
         .is_some_and(|s| std::mem::take(&mut s.0));
-    if added_by_kernel {
-        // every row is already on the balls, in this pass's order
-    } else if !adj.own_first.is_empty()
+    let runs_cover = !adj.own_first.is_empty()
         && adj.runs.first().is_some_and(|r| r.balls_start == 0)
         && adj
             .runs
             .last()
-            .is_some_and(|r| r.balls_end as usize == force.len())
-    {
-        accumulate_runs(adj, &outputs, &adj.runs, force, torque, rotation);
-    } else {
-        (
-            force.par_chunks_mut(ROWS_PER_TASK),
-            torque.par_chunks_mut(ROWS_PER_TASK),
-        )
-            .into_par_iter()
-            .enumerate()
-            .for_each(|(c, (fchunk, tchunk))| {
-                let base = c * ROWS_PER_TASK;
-                for (k, (f, t)) in fchunk.iter_mut().zip(tchunk).enumerate() {
-                    let (fi, ti) = gathered(adj, &outputs, base + k, rotation);
-                    f.0 += fi;
-                    if rotation {
-                        t.0 += ti;
-                    }
-                }
-            });
-    }
-    for (id, mut wf) in walls.iter_mut() {
-        if let Some(rows) = adj.wall_contacts.get(id.0 as usize) {
-            let mut sum = DVec3::ZERO;
-            for &r in rows {
-                sum += outputs.force[r as usize].0;
-            }
-            wf.0 += sum;
+            .is_some_and(|r| r.balls_end as usize == force.len());
+    let outputs = &outputs;
+    let balls = || {
+        if runs_cover && added_by_kernel {
+            // every run's rows are already on its interior balls
+            gather_run_heads(adj, outputs, force, torque, rotation);
+        } else if runs_cover {
+            accumulate_runs(adj, outputs, &adj.runs, force, torque, rotation);
+        } else {
+            // the kernel adds rows only over runs that cover the balls
+            debug_assert!(!added_by_kernel);
+            gather_every_ball(adj, outputs, force, torque, rotation);
         }
-    }
+    };
+    // the walls' sums beside the balls': after the kernel's pass, the walls were a third of
+    // accumulation's time at 2 threads in the peer scene, on one thread
+    // (docs/performance.md, "Tenth session")
+    let walls = || {
+        for (id, mut wf) in walls.iter_mut() {
+            if let Some(rows) = adj.wall_contacts.get(id.0 as usize) {
+                let mut sum = DVec3::ZERO;
+                for &r in rows {
+                    sum += outputs.force[r as usize].0;
+                }
+                wf.0 += sum;
+            }
+        }
+    };
+    rayon::join(balls, walls);
+}
+
+/// Every ball gathers its list, in tasks of [`ROWS_PER_TASK`] balls: a table in another
+/// order than `(a, b)`, or without runs.
+fn gather_every_ball(
+    adj: &ContactAdjacency,
+    outputs: &ContactOutputs,
+    force: &mut [Force],
+    torque: &mut [Torque],
+    rotation: bool,
+) {
+    (
+        force.par_chunks_mut(ROWS_PER_TASK),
+        torque.par_chunks_mut(ROWS_PER_TASK),
+    )
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(c, (fchunk, tchunk))| {
+            let base = c * ROWS_PER_TASK;
+            for (k, (f, t)) in fchunk.iter_mut().zip(tchunk).enumerate() {
+                let (fi, ti) = gathered(adj, outputs, base + k, rotation);
+                f.0 += fi;
+                if rotation {
+                    t.0 += ti;
+                }
+            }
+        });
 }
 
 /// The contact columns accumulation reads.
@@ -149,11 +177,10 @@ fn accumulate_runs(
     match runs {
         [] => {}
         [run] => {
-            let base = run.balls_start as usize;
             if rotation {
-                accumulate_run::<true>(adj, c, run, base, force, torque);
+                accumulate_run::<true>(adj, c, run, force, torque);
             } else {
-                accumulate_run::<false>(adj, c, run, base, force, torque);
+                accumulate_run::<false>(adj, c, run, force, torque);
             }
         }
         _ => {
@@ -169,24 +196,53 @@ fn accumulate_runs(
     }
 }
 
-/// One [`BallRun`] whose balls start at row `base`: its rows in row order onto its
-/// interior balls, then the lists of the balls before `run.interior`.
+/// One [`BallRun`], whose balls are `force` and `torque`: its rows in row order onto its
+/// interior balls, then the lists of its heads, the balls before `run.interior`.
 fn accumulate_run<const ROTATION: bool>(
     adj: &ContactAdjacency,
     c: &ContactOutputs,
     run: &BallRun,
-    base: usize,
     force: &mut [Force],
     torque: &mut [Torque],
 ) {
+    let base = run.balls_start as usize;
+    let interior = run.interior as usize;
     let rows = run.rows_start as usize..run.rows_end as usize;
+    add_run_rows::<ROTATION>(
+        &c.ends[rows.clone()],
+        &c.force[rows.clone()],
+        &c.moments[rows],
+        run,
+        force,
+        torque,
+    );
+    for i in base..interior.min(base + force.len()) {
+        let (f, t) = gathered(adj, c, i, ROTATION);
+        force[i - base].0 += f;
+        if ROTATION {
+            torque[i - base].0 += t;
+        }
+    }
+}
+
+/// Adds rows of `run` (any consecutive rows of it, in order) onto its interior balls, whose
+/// sums are `force` and `torque` (the run's balls from `run.balls_start`): body 1 takes minus
+/// the force and its moment, a ball body 2 the force and its moment. Accumulation's pass
+/// and the force kernel's (which adds each block while it is in cache) both come here, so
+/// they give the same bits.
+#[inline(always)]
+pub fn add_run_rows<const ROTATION: bool>(
+    ends: &[ContactEnds],
+    cforce: &[ContactForce],
+    cmoment: &[ContactMoments],
+    run: &BallRun,
+    force: &mut [Force],
+    torque: &mut [Torque],
+) {
+    let base = run.balls_start as usize;
     let interior = run.interior as usize;
     let end = base + force.len();
-    for ((e, cf), cm) in c.ends[rows.clone()]
-        .iter()
-        .zip(&c.force[rows.clone()])
-        .zip(&c.moments[rows])
-    {
+    for ((e, cf), cm) in ends.iter().zip(cforce).zip(cmoment) {
         let a = e.a as usize;
         if a >= interior {
             force[a - base].0 -= cf.0;
@@ -203,12 +259,42 @@ fn accumulate_run<const ROTATION: bool>(
             }
         }
     }
-    for i in base..interior.min(end) {
-        let (f, t) = gathered(adj, c, i, ROTATION);
-        force[i - base].0 += f;
-        if ROTATION {
-            torque[i - base].0 += t;
-        }
+}
+
+/// Balls gathered in one task by [`gather_run_heads`]: a head's list is short, and the heads
+/// of two runs are a few thousand balls in the peer scene.
+const HEADS_PER_TASK: usize = 256;
+
+/// After the force kernel's pass over each run ([`ForcesScattered`]): each run's heads, the
+/// balls before its interior, gather their lists, in tasks of [`HEADS_PER_TASK`] balls, so
+/// that the heads of one run do not fall to one thread. A head takes nothing in the pass,
+/// so it gets `0 + list`, as in [`accumulate_run`].
+fn gather_run_heads(
+    adj: &ContactAdjacency,
+    c: &ContactOutputs,
+    force: &mut [Force],
+    torque: &mut [Torque],
+    rotation: bool,
+) {
+    for run in &adj.runs {
+        let heads = run.balls_start as usize..(run.interior.min(run.balls_end)) as usize;
+        let start = heads.start;
+        (
+            force[heads.clone()].par_chunks_mut(HEADS_PER_TASK),
+            torque[heads].par_chunks_mut(HEADS_PER_TASK),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(k, (f, t))| {
+                let first = start + k * HEADS_PER_TASK;
+                for (i, (f, t)) in (first..).zip(f.iter_mut().zip(t)) {
+                    let (fi, ti) = gathered(adj, c, i, rotation);
+                    f.0 += fi;
+                    if rotation {
+                        t.0 += ti;
+                    }
+                }
+            });
     }
 }
 
@@ -267,7 +353,7 @@ fn gathered(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::systems::broadphase::{GATHER_COST, RunCut, build_adjacency_with};
+    use crate::systems::broadphase::{RunCut, build_adjacency_with};
 
     /// A small linear congruential generator: tests need varied numbers, not good ones.
     struct Lcg(u64);
@@ -327,12 +413,31 @@ mod tests {
     }
 
     /// Accumulation in `adj`'s runs gives every ball the bits of its gathered list, with and
-    /// without moments.
+    /// without moments; so does the force kernel's way, each run's rows added a few at a
+    /// time and then the heads gathered.
     fn assert_runs_match_gathering(adj: &ContactAdjacency, c: &ContactOutputs, n: usize) {
-        for rotation in [false, true] {
+        for (rotation, kernel_way) in [(false, false), (true, false), (false, true), (true, true)] {
             let mut f = vec![Force::default(); n];
             let mut t = vec![Torque::default(); n];
-            accumulate_runs(adj, c, &adj.runs, &mut f, &mut t, rotation);
+            if kernel_way {
+                let add = match rotation {
+                    true => add_run_rows::<true>,
+                    false => add_run_rows::<false>,
+                };
+                for run in &adj.runs {
+                    let balls = run.balls_start as usize..run.balls_end as usize;
+                    let rows = run.rows_start as usize..run.rows_end as usize;
+                    for start in rows.clone().step_by(5) {
+                        let b = start..(start + 5).min(rows.end);
+                        let (fb, tb) = (&mut f[balls.clone()], &mut t[balls.clone()]);
+                        let (e, cf, cm) = (&c.ends[b.clone()], &c.force[b.clone()], &c.moments[b]);
+                        add(e, cf, cm, run, fb, tb);
+                    }
+                }
+                gather_run_heads(adj, c, &mut f, &mut t, rotation);
+            } else {
+                accumulate_runs(adj, c, &adj.runs, &mut f, &mut t, rotation);
+            }
             for i in 0..n {
                 let (gf, gt) = gathered(adj, c, i, rotation);
                 assert_eq!(bits(f[i].0), bits(DVec3::ZERO + gf), "force of ball {i}");
@@ -370,8 +475,8 @@ mod tests {
         }
     }
 
-    /// Runs cut for a thread count cover the balls in order, cost about the same (own rows,
-    /// and gathered entries for balls an earlier run touches), and keep the bits.
+    /// Runs cut for a thread count cover the balls in order, hold about as many rows each,
+    /// and keep the bits.
     #[test]
     fn balanced_runs_cost_the_same_and_keep_the_bits() {
         let mut rng = Lcg(11);
@@ -392,12 +497,8 @@ mod tests {
                 assert_eq!(w[0].balls_end, w[1].balls_start);
                 assert_eq!(w[0].rows_end, w[1].rows_start);
             }
-            let cost = |r: &BallRun| {
-                let own = f64::from(r.rows_end - r.rows_start);
-                let gathered =
-                    adj.offsets[r.interior as usize] - adj.offsets[r.balls_start as usize];
-                own + GATHER_COST * f64::from(gathered)
-            };
+            // the heads gather apart from the runs' tasks, so they are no run's cost
+            let cost = |r: &BallRun| f64::from(r.rows_end - r.rows_start);
             let costs: Vec<f64> = adj.runs.iter().map(cost).collect();
             let mean = costs.iter().sum::<f64>() / threads as f64;
             for k in &costs {

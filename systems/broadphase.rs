@@ -91,10 +91,6 @@ pub struct BallRun {
     pub interior: u32,
 }
 
-/// What a gathered list entry costs against a row of a run's pass, in `balanced_run_starts`:
-/// a gathered entry reads its row out of order, the pass reads rows in order.
-pub const GATHER_COST: f64 = 1.0;
-
 /// Bisection steps of `balanced_run_starts`: the cost per run to one part in 2^40.
 const BISECTIONS: usize = 40;
 
@@ -650,8 +646,8 @@ impl RowMoves {
 }
 
 /// Builds the per-ball and per-wall contact lists, and one run of balls per worker thread,
-/// cut so that the runs cost the same (`balanced_run_starts`): one thread then takes its
-/// rows in one pass, with no gathered list at all. When fewer than three balls in four are
+/// cut so that the runs cost the same (`balanced_run_starts`): one thread then computes and
+/// adds its run's rows in one pass, and only the heads gather their lists. When fewer than three balls in four are
 /// interior, the runs are dropped and accumulation gathers every ball in small tasks, as
 /// before runs. The sums do not depend on the runs, so neither do the results.
 pub fn build_adjacency(
@@ -690,7 +686,7 @@ pub fn build_adjacency_with(
     }
     let rows = RowReach::new(n, ends);
     let starts = match cut {
-        RunCut::Balanced(runs) => balanced_run_starts(&adjacency, &rows, runs),
+        RunCut::Balanced(runs) => balanced_run_starts(&rows, runs),
         RunCut::Length(length) => (0..n).step_by(length.max(1)).map(|i| i as u32).collect(),
     };
     adjacency.runs = rows.runs(&starts);
@@ -809,18 +805,16 @@ impl RowReach {
     }
 }
 
-/// The first balls of `runs` runs of about equal cost. A ball costs its own rows, which its
-/// run's pass reads, and, if an earlier run's rows reach it, its gathered list
-/// ([`GATHER_COST`] an entry), so a run's cost follows from its [`BallRun`], and the cut is
-/// found by bisection on the cost per run.
-fn balanced_run_starts(adj: &ContactAdjacency, rows: &RowReach, runs: usize) -> Vec<u32> {
+/// The first balls of `runs` runs of about equal cost: a run costs its own rows, which the
+/// force kernel's task for the run computes and adds onto its interior balls. Its heads,
+/// the balls an earlier run's rows reach, gather their lists afterwards in tasks of their
+/// own, so they are not the run's cost: with them counted as one row an entry, the first of
+/// two runs in the peer scene had 77,177 rows and the second 61,103 (docs/performance.md,
+/// "Tenth session"). The cut is found by bisection on the cost per run.
+fn balanced_run_starts(rows: &RowReach, runs: usize) -> Vec<u32> {
     let n = rows.first_row.len() - 1;
     let runs = runs.clamp(1, n.max(1));
-    let cost = |s: usize, e: usize| {
-        let r = rows.run(s, e);
-        f64::from(r.rows_end - r.rows_start)
-            + GATHER_COST * f64::from(adj.offsets[r.interior as usize] - adj.offsets[s])
-    };
+    let cost = |s: usize, e: usize| f64::from(rows.first_row[e] - rows.first_row[s]);
     // runs of at least `per_run` each, from the left, the last taking the rest; every cut
     // below the best one still makes `runs` runs (each ball costs at least nothing)
     let cut = |per_run: f64| -> Vec<u32> {

@@ -7,6 +7,8 @@ use glam::DVec3;
 use csbdem::components::*;
 use csbdem::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
 use csbdem::systems::DemPlugins;
+use csbdem::systems::accumulate::ForcesScattered;
+use csbdem::systems::broadphase::ContactAdjacency;
 use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
 use csbdem::systems::contact::stiffness::StiffnessRule;
 use csbdem::systems::step_timing::{StepTiming, StepTimingPlugin};
@@ -149,11 +151,18 @@ fn broadphase_contacts_get_deformability_stiffness() {
 
 /// A jittered lattice of balls in a box of six walls, settling under gravity with friction.
 fn settling_box(threads: usize) -> Vec<(u32, [u64; 3], [u64; 3])> {
-    settling_box_timed(threads, false)
+    settling_box_with(threads, false, true)
 }
 
-/// The settling box, with the step-set probes of `StepTimingPlugin` when `timed`.
-fn settling_box_timed(threads: usize, timed: bool) -> Vec<(u32, [u64; 3], [u64; 3])> {
+/// The settling box, with the step-set probes of `StepTimingPlugin` when `timed`. Unless
+/// `kernel_adds`, the world has no `ForcesScattered`, so the force kernel only computes the
+/// rows and accumulation makes its own pass over each run. With it, the kernel's tasks add
+/// the rows, one run per thread, and the runs after the first have heads to gather (checked).
+fn settling_box_with(
+    threads: usize,
+    timed: bool,
+    kernel_adds: bool,
+) -> Vec<(u32, [u64; 3], [u64; 3])> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -217,7 +226,16 @@ fn settling_box_timed(threads: usize, timed: bool) -> Vec<(u32, [u64; 3], [u64; 
         if timed {
             sim.add_plugin(StepTimingPlugin);
         }
+        if !kernel_adds {
+            sim.world.remove_resource::<ForcesScattered>();
+        }
         sim.step_n(600).unwrap();
+        let runs = &sim.world.resource::<ContactAdjacency>().runs;
+        assert_eq!(runs.len(), threads, "one run of balls a thread");
+        assert!(
+            runs.iter().skip(1).all(|r| r.interior > r.balls_start),
+            "runs after the first have heads: {runs:?}"
+        );
         if timed {
             assert_eq!(sim.world.resource::<StepTiming>().steps, 600);
         }
@@ -249,6 +267,12 @@ fn same_bits_on_repeat_and_on_one_or_two_threads() {
     );
     assert_eq!(b, c, "two runs on two threads");
     assert_eq!(a, b, "one thread against two");
+    assert_eq!(a, settling_box(3), "one thread against three runs");
+    assert_eq!(
+        a,
+        settling_box_with(2, false, false),
+        "the kernel's pass against accumulation's"
+    );
 }
 
 /// A plugin from outside the crate: the largest speed, measured every step.
@@ -298,7 +322,7 @@ fn a_custom_statistic_plugin_runs_in_a_scenario_scene() {
 
 #[test]
 fn step_timing_keeps_the_bits() {
-    assert_eq!(settling_box_timed(2, true), settling_box(2));
+    assert_eq!(settling_box_with(2, true, true), settling_box(2));
 }
 
 /// A plugin that spends 2 ms in the `Loading` set of every step.

@@ -4,8 +4,8 @@
 //! Each contact reads its balls' rows directly from the ball columns and writes only its own
 //! row, so the result does not depend on the thread count. The kernel is compiled for each
 //! combination of shear, rotation and viscous damping, so a scene pays only for what it uses.
-//! On one thread, with one run of balls over the table, the kernel also does accumulation's
-//! pass, block by block in row order: the same sums, with the rows still in cache.
+//! When the balls are cut into runs over the table, the kernel also does accumulation's pass
+//! over each run, block by block in row order: the same sums, with the rows still in cache.
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
@@ -19,8 +19,8 @@ use super::{compression_softening_bond, hooke_history, linear, linear_contact_bo
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{ModelFeatures, TimeStep};
-use crate::systems::accumulate::ForcesScattered;
-use crate::systems::broadphase::ContactAdjacency;
+use crate::systems::accumulate::{ForcesScattered, add_run_rows};
+use crate::systems::broadphase::{BallRun, ContactAdjacency};
 use crate::table::single_chunk;
 
 /// A wall as the kernel needs it, indexed by wall id.
@@ -62,6 +62,39 @@ pub struct ContactColumns<'a> {
     pub force: &'a mut [ContactForce],
     /// Moment output.
     pub moments: &'a mut [ContactMoments],
+}
+
+impl<'a> ContactColumns<'a> {
+    /// The rows before `mid` and the rows from it.
+    fn split_at(self, mid: usize) -> (Self, Self) {
+        let (ends_low, ends_high) = self.ends.split_at(mid);
+        let (stiffness_low, stiffness_high) = self.stiffness.split_at(mid);
+        let (state_low, state_high) = self.state.split_at_mut(mid);
+        let (reading_low, reading_high) = self.reading.split_at_mut(mid);
+        let (shear_low, shear_high) = self.shear.split_at_mut(mid);
+        let (force_low, force_high) = self.force.split_at_mut(mid);
+        let (moments_low, moments_high) = self.moments.split_at_mut(mid);
+        (
+            ContactColumns {
+                ends: ends_low,
+                stiffness: stiffness_low,
+                state: state_low,
+                reading: reading_low,
+                shear: shear_low,
+                force: force_low,
+                moments: moments_low,
+            },
+            ContactColumns {
+                ends: ends_high,
+                stiffness: stiffness_high,
+                state: state_high,
+                reading: reading_high,
+                shear: shear_high,
+                force: force_high,
+                moments: moments_high,
+            },
+        )
+    }
 }
 
 /// Ball columns the kernel reads.
@@ -111,9 +144,10 @@ pub fn wall_snapshots(walls: &WallQuery, out: &mut Vec<Option<WallSnapshot>>) {
 
 /// Computes every contact force of this step (set [`crate::simulation::StepSystems::ContactForces`]).
 ///
-/// On one thread, when one run of balls covers the table ([`one_run_covers`]), the kernel also
-/// adds each block's rows onto the ball sums while they are in cache, as accumulation's pass
-/// would, and tells accumulation so ([`ForcesScattered`]) (docs/performance.md, "Ninth
+/// When the last rebuild cut the balls into runs that cover the table ([`runs_cover`]), each
+/// run's rows go through the kernel in one task, which adds each block's rows onto the run's
+/// interior balls while they are in cache, as accumulation's pass would, and tells
+/// accumulation so ([`ForcesScattered`]) (docs/performance.md, "Ninth session" and "Tenth
 /// session").
 #[allow(clippy::too_many_arguments)]
 pub fn compute_contact_forces(
@@ -138,14 +172,14 @@ pub fn compute_contact_forces(
         return;
     };
     flag.0 = false;
-    let one_run = rayon::current_num_threads() == 1
-        && adjacency
-            .as_deref()
-            .is_some_and(|adj| one_run_covers(adj, sums.iter().len(), contacts.iter().len()));
-    if !one_run {
+    let runs = adjacency
+        .as_deref()
+        .filter(|adj| runs_cover(adj, sums.iter().len(), contacts.iter().len()))
+        .map(|adj| adj.runs.as_slice());
+    let Some(runs) = runs else {
         contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
         return;
-    }
+    };
     let Some((mut force, mut torque)) = sums
         .contiguous_iter_mut()
         .ok()
@@ -154,7 +188,8 @@ pub fn compute_contact_forces(
         contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
         return;
     };
-    let sums = BallSums {
+    let sums = RunSums {
+        runs,
         force: force.bypass_change_detection(),
         torque: torque.bypass_change_detection(),
     };
@@ -169,22 +204,29 @@ pub fn compute_contact_forces(
     );
 }
 
-/// Whether one [`BallRun`](crate::systems::broadphase::BallRun) holds every ball and every
-/// row of a table in `(a, b)` order with no ball gathering: then one pass over the rows in
-/// row order gives every ball its list's sums.
-pub fn one_run_covers(adj: &ContactAdjacency, balls: usize, rows: usize) -> bool {
+/// Whether the [`BallRun`]s of `adj` cut `balls` balls and `rows` rows of a table in `(a, b)`
+/// order: then one pass over each run's rows in row order gives each interior ball its
+/// list's sums.
+pub fn runs_cover(adj: &ContactAdjacency, balls: usize, rows: usize) -> bool {
+    let (Some(first), Some(last)) = (adj.runs.first(), adj.runs.last()) else {
+        return false;
+    };
     !adj.own_first.is_empty()
         && adj.offsets.len() == balls + 1
-        && matches!(adj.runs.as_slice(), [run]
-            if run.balls_start == 0
-                && run.interior == 0
-                && run.balls_end as usize == balls
-                && run.rows_start == 0
-                && run.rows_end as usize == rows)
+        && first.balls_start == 0
+        && first.rows_start == 0
+        && last.balls_end as usize == balls
+        && last.rows_end as usize == rows
+        && adj
+            .runs
+            .windows(2)
+            .all(|w| w[0].balls_end == w[1].balls_start && w[0].rows_end == w[1].rows_start)
 }
 
-/// The ball sums the kernel adds its rows onto, in row order.
-pub struct BallSums<'a> {
+/// The ball sums the kernel adds its rows onto, run by run.
+pub struct RunSums<'a> {
+    /// The runs that cut the balls and the rows; one task each.
+    pub runs: &'a [BallRun],
     /// Ball forces.
     pub force: &'a mut [Force],
     /// Ball torques.
@@ -229,7 +271,7 @@ fn kernel_on(
     contacts: &mut ContactQuery,
     scene: KernelScene,
     rows: Option<std::ops::Range<usize>>,
-    sums: Option<BallSums>,
+    sums: Option<RunSums>,
     wall_cache: &mut Vec<Option<WallSnapshot>>,
 ) -> bool {
     wall_snapshots(walls, wall_cache);
@@ -282,8 +324,8 @@ fn kernel_on(
 
 /// Dispatches once per step to the kernel compiled for the scene's features.
 ///
-/// With `sums`, the rows go through in one task and each block's rows are added onto the
-/// balls' sums in row order (`for_each_block_adding`).
+/// With `sums`, each run's rows go through in one task and each block's rows are added onto
+/// the run's interior balls in row order (`for_each_run_adding`).
 pub fn run_kernel(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -291,7 +333,7 @@ pub fn run_kernel(
     features: ModelFeatures,
     dt: f64,
     columns: ContactColumns,
-    sums: Option<BallSums>,
+    sums: Option<RunSums>,
 ) {
     if let (ContactModel::HookeHistory(bb), ContactModel::HookeHistory(bw)) =
         (&models.ball_ball, &models.ball_wall)
@@ -331,7 +373,7 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     models: &ContactModels,
     dt: f64,
     columns: ContactColumns,
-    sums: Option<BallSums>,
+    sums: Option<RunSums>,
 ) {
     // a closure for each driver, each called from one place, so that each is inlined into
     // its loop: with one closure for both, the parallel kernel timed about 6% slower at 2
@@ -343,7 +385,7 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
             )
         }),
         Some(sums) => {
-            for_each_block_adding::<ROTATION>(columns, sums, |ends, stiffness, scratch, out| {
+            for_each_run_adding::<ROTATION>(columns, sums, |ends, stiffness, scratch, out| {
                 general_block::<SHEAR, ROTATION, VISCOUS>(
                     balls, walls, models, dt, ends, stiffness, scratch, out,
                 )
@@ -395,14 +437,14 @@ fn hooke_kernel<const ROTATION: bool>(
     params: HookePair,
     dt: f64,
     columns: ContactColumns,
-    sums: Option<BallSums>,
+    sums: Option<RunSums>,
 ) {
     // a closure for each driver, as in `kernel`
     match sums {
         None => for_each_block(columns, |ends, _, scratch, out| {
             hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
         }),
-        Some(sums) => for_each_block_adding::<ROTATION>(columns, sums, |ends, _, scratch, out| {
+        Some(sums) => for_each_run_adding::<ROTATION>(columns, sums, |ends, _, scratch, out| {
             hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
         }),
     }
@@ -534,17 +576,73 @@ fn for_each_block(
         );
 }
 
-/// Runs `block` on every block of [`BLOCK`] rows in row order, in one task, and after each
-/// block adds its rows onto the balls' sums as accumulation's pass over one run adds them
-/// (`accumulate_run` in systems/accumulate.rs): body 1 takes minus the force and its moment,
-/// a ball body 2 the force and its moment, row by row. So every ball gets its list's sums in
-/// its list's order, the same bits, while the block's rows are still in cache. The moments
-/// are stored in the table too, so that the column holds this step's moments on any thread
-/// count (accumulation run alone reads it).
-fn for_each_block_adding<const ROTATION: bool>(
+/// Runs `block` on every block of [`BLOCK`] rows, one task for each run of `sums`, in row
+/// order within a run; after each block, adds its rows onto the run's interior balls as
+/// accumulation's pass over the run does ([`add_run_rows`]). So every interior ball gets its
+/// list's sums in its list's order, the same bits, while the block's rows are still in
+/// cache; accumulation gathers the runs' first balls. The moments are stored in the table
+/// too: gathered lists read them, and so does accumulation run alone.
+fn for_each_run_adding<const ROTATION: bool>(
     columns: ContactColumns,
-    sums: BallSums,
-    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
+    sums: RunSums,
+    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync,
+) {
+    for_runs_adding::<ROTATION>(columns, sums, &block);
+}
+
+/// [`for_each_run_adding`] over `sums.runs`, whose rows are `columns` and whose balls are
+/// `sums`: halved with `rayon::join` down to one run a task, as accumulation halves them.
+fn for_runs_adding<const ROTATION: bool>(
+    columns: ContactColumns,
+    sums: RunSums,
+    block: &(impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync),
+) {
+    match sums.runs {
+        [] => {}
+        [run] => run_adding::<ROTATION>(columns, run, sums.force, sums.torque, block),
+        runs => {
+            let (low, high) = runs.split_at(runs.len() / 2);
+            let rows = (high[0].rows_start - low[0].rows_start) as usize;
+            let balls = (high[0].balls_start - low[0].balls_start) as usize;
+            let (c_low, c_high) = columns.split_at(rows);
+            let (f_low, f_high) = sums.force.split_at_mut(balls);
+            let (t_low, t_high) = sums.torque.split_at_mut(balls);
+            rayon::join(
+                || {
+                    let sums = RunSums {
+                        runs: low,
+                        force: f_low,
+                        torque: t_low,
+                    };
+                    for_runs_adding::<ROTATION>(c_low, sums, block)
+                },
+                || {
+                    let sums = RunSums {
+                        runs: high,
+                        force: f_high,
+                        torque: t_high,
+                    };
+                    for_runs_adding::<ROTATION>(c_high, sums, block)
+                },
+            );
+        }
+    }
+}
+
+/// One run's rows (`columns`) block by block, each block added onto the run's balls
+/// (`force`, `torque`) right after it.
+///
+/// Never inlined: so it is one function, called from one place in the recursion, with
+/// `block` inlined into its loop. Inlined into the recursion, `block` was not, and the
+/// paper scene's step at 1 thread timed about 5% slower (docs/performance.md, "Tenth
+/// session").
+#[inline(never)]
+fn run_adding<const ROTATION: bool>(
+    columns: ContactColumns,
+    run: &BallRun,
+    force: &mut [Force],
+    torque: &mut [Torque],
+    block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
 ) {
     let mut scratch = BlockScratch {
         separations: [Separation::default(); BLOCK],
@@ -566,21 +664,14 @@ fn for_each_block_adding<const ROTATION: bool>(
                 moments: &mut columns.moments[rows.clone()],
             },
         );
-        let moments = &columns.moments[rows.clone()];
-        for ((e, f), m) in ends.iter().zip(&columns.force[rows]).zip(moments) {
-            let a = e.a as usize;
-            sums.force[a].0 -= f.0;
-            if ROTATION {
-                sums.torque[a].0 += m.on_a;
-            }
-            if !e.is_wall() {
-                let b = e.b as usize;
-                sums.force[b].0 += f.0;
-                if ROTATION {
-                    sums.torque[b].0 += m.on_b;
-                }
-            }
-        }
+        add_run_rows::<ROTATION>(
+            ends,
+            &columns.force[rows.clone()],
+            &columns.moments[rows],
+            run,
+            force,
+            torque,
+        );
     }
 }
 
@@ -931,6 +1022,7 @@ mod tests {
     use super::super::model::ViscousDamping;
     use super::*;
     use crate::rng::SimRng;
+    use crate::systems::broadphase::{RunCut, build_adjacency_with};
 
     /// Balls on a jittered line with random velocities and spins, so neighbours overlap,
     /// touch or separate; the law's parameters make some contacts slide.
@@ -1006,17 +1098,17 @@ mod tests {
 
     /// Two steps of the scene, through the Hooke kernel or the general one.
     fn run(s: &Scene, rotation: bool, general: bool, viscous: bool) -> Outputs {
-        run_adding(s, rotation, general, viscous, false).0
+        run_adding(s, rotation, general, viscous, None).0
     }
 
-    /// [`run`], whose second step adds its rows onto ball sums if `adding`; returns the
-    /// sums too (zero if not adding).
+    /// [`run`], whose second step adds its rows onto ball sums over `runs` if given; returns
+    /// the sums too (zero if not adding).
     fn run_adding(
         s: &Scene,
         rotation: bool,
         general: bool,
         viscous: bool,
-        adding: bool,
+        runs: Option<&[BallRun]>,
     ) -> (Outputs, Vec<Force>, Vec<Torque>) {
         let n = s.position.len();
         let mut ball_force = vec![Force::default(); n];
@@ -1067,7 +1159,8 @@ mod tests {
         );
         // two steps, so the second reads the history the first wrote
         for step in 0..2 {
-            let sums = (adding && step == 1).then(|| BallSums {
+            let sums = runs.filter(|_| step == 1).map(|runs| RunSums {
+                runs,
                 force: &mut ball_force,
                 torque: &mut ball_torque,
             });
@@ -1105,55 +1198,74 @@ mod tests {
     }
 
     /// The kernel that adds its rows onto the ball sums gives each contact the outputs of the
-    /// kernel that does not, moments included, and each ball the sums of accumulation's pass
-    /// over the rows in row order, bit for bit: for the Hooke kernel with its lanes and the
-    /// general one, with and without rotation.
+    /// kernel that does not, moments included, and each interior ball of a run the sums of
+    /// accumulation's pass over the rows in row order, bit for bit; the runs' first balls,
+    /// which accumulation gathers, get nothing. For the Hooke kernel with its lanes and the
+    /// general one, with and without rotation, in one run and in runs of 64, 16 and 3 balls.
     #[test]
     fn adding_rows_onto_the_balls_gives_the_bits_of_the_pass_after_the_kernel() {
         let s = scene();
-        for (general, rotation, viscous) in [
-            (false, false, false),
-            (false, true, false),
-            (true, false, true),
-            (true, true, false),
-            (true, true, true),
-        ] {
-            let case = format!("general {general}, rotation {rotation}, viscous {viscous}");
-            let (stored, ..) = run_adding(&s, rotation, general, viscous, false);
-            let (added, force, torque) = run_adding(&s, rotation, general, viscous, true);
-            // every output column, the moments too (accumulation run alone reads them)
-            let (b, c) = (bits(&stored), bits(&added));
-            assert_eq!(b, c, "{case}: contact outputs");
-            // accumulation's pass over one run: rows in row order onto both balls
-            let n = s.position.len();
-            let (mut f, mut t) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
-            for (row, e) in s.ends.iter().enumerate() {
-                let (cf, cm) = (stored.3[row].0, stored.4[row]);
-                f[e.a as usize] -= cf;
-                t[e.a as usize] += cm.on_a;
-                if !e.is_wall() {
-                    f[e.b as usize] += cf;
-                    t[e.b as usize] += cm.on_b;
+        let n = s.position.len();
+        for run_length in [n, 64, 16, 3] {
+            let adj = build_adjacency_with(n, &s.ends, &[], RunCut::Length(run_length));
+            assert!(runs_cover(&adj, n, s.ends.len()));
+            assert_eq!(adj.runs.len(), n.div_ceil(run_length));
+            let interior = |i: usize| {
+                adj.runs
+                    .iter()
+                    .any(|r| (r.interior as usize..r.balls_end as usize).contains(&i))
+            };
+            for (general, rotation, viscous) in [
+                (false, false, false),
+                (false, true, false),
+                (true, false, true),
+                (true, true, false),
+                (true, true, true),
+            ] {
+                let case = format!(
+                    "runs of {run_length}, general {general}, rotation {rotation}, \
+                     viscous {viscous}"
+                );
+                let (stored, ..) = run_adding(&s, rotation, general, viscous, None);
+                let (added, force, torque) =
+                    run_adding(&s, rotation, general, viscous, Some(&adj.runs));
+                // every output column, the moments too (gathered lists read them)
+                let (b, c) = (bits(&stored), bits(&added));
+                assert_eq!(b, c, "{case}: contact outputs");
+                // accumulation's pass over one run: rows in row order onto both balls
+                let (mut f, mut t) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+                for (row, e) in s.ends.iter().enumerate() {
+                    let (cf, cm) = (stored.3[row].0, stored.4[row]);
+                    f[e.a as usize] -= cf;
+                    t[e.a as usize] += cm.on_a;
+                    if !e.is_wall() {
+                        f[e.b as usize] += cf;
+                        t[e.b as usize] += cm.on_b;
+                    }
                 }
-            }
-            for i in 0..n {
-                assert_eq!(
-                    force[i].0.to_array().map(f64::to_bits),
-                    f[i].to_array().map(f64::to_bits),
-                    "{case}: force on ball {i}"
+                for i in 0..n {
+                    let (f, t) = match interior(i) {
+                        true => (f[i], if rotation { t[i] } else { DVec3::ZERO }),
+                        false => (DVec3::ZERO, DVec3::ZERO),
+                    };
+                    assert_eq!(
+                        force[i].0.to_array().map(f64::to_bits),
+                        f.to_array().map(f64::to_bits),
+                        "{case}: force on ball {i}"
+                    );
+                    assert_eq!(
+                        torque[i].0.to_array().map(f64::to_bits),
+                        t.to_array().map(f64::to_bits),
+                        "{case}: torque on ball {i}"
+                    );
+                }
+                let loaded = force.iter().filter(|x| x.0 != DVec3::ZERO).count();
+                let interior_balls = adj.interior_balls();
+                assert!(
+                    2 * loaded > interior_balls && loaded <= interior_balls,
+                    "{case}: {loaded} of {n} balls have forces added, {interior_balls} interior"
                 );
-                let expected = if rotation { t[i] } else { DVec3::ZERO };
-                assert_eq!(
-                    torque[i].0.to_array().map(f64::to_bits),
-                    expected.to_array().map(f64::to_bits),
-                    "{case}: torque on ball {i}"
-                );
             }
-            let loaded = f.iter().filter(|x| **x != DVec3::ZERO).count();
-            assert!(
-                loaded > n / 2,
-                "{case}: {loaded} of {n} balls have forces to add"
-            );
         }
     }
 
