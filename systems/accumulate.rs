@@ -102,14 +102,13 @@ pub fn accumulate_forces(
             .is_some_and(|r| r.balls_end as usize == force.len());
     let outputs = &outputs;
     let balls = || {
-        if runs_cover && added_by_kernel {
-            // every run's rows are already on its interior balls
+        if added_by_kernel {
+            // this step's kernel found runs that cover the balls and the rows
+            // (`runs_cover`), and added every run's rows onto its interior balls
             gather_run_heads(adj, outputs, force, torque, rotation);
         } else if runs_cover {
             accumulate_runs(adj, outputs, &adj.runs, force, torque, rotation);
         } else {
-            // the kernel adds rows only over runs that cover the balls
-            debug_assert!(!added_by_kernel);
             gather_every_ball(adj, outputs, force, torque, rotation);
         }
     };

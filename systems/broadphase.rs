@@ -646,10 +646,10 @@ impl RowMoves {
 }
 
 /// Builds the per-ball and per-wall contact lists, and one run of balls per worker thread,
-/// cut so that the runs cost the same (`balanced_run_starts`): one thread then computes and
-/// adds its run's rows in one pass, and only the heads gather their lists. When fewer than three balls in four are
-/// interior, the runs are dropped and accumulation gathers every ball in small tasks, as
-/// before runs. The sums do not depend on the runs, so neither do the results.
+/// cut so that the runs cost the same (`balanced_run_starts`): each thread then computes and
+/// adds its run's rows in one pass, and only the runs' heads gather their lists. When fewer
+/// than three balls in four are interior, the runs are dropped and accumulation gathers
+/// every ball in small tasks, as before runs. The sums do not depend on the runs, so neither do the results.
 pub fn build_adjacency(
     n: usize,
     ends: &[ContactEnds],

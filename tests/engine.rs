@@ -7,7 +7,7 @@ use glam::DVec3;
 use csbdem::components::*;
 use csbdem::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
 use csbdem::systems::DemPlugins;
-use csbdem::systems::accumulate::ForcesScattered;
+use csbdem::systems::accumulate::{ForcesScattered, accumulate_forces};
 use csbdem::systems::broadphase::ContactAdjacency;
 use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
 use csbdem::systems::contact::stiffness::StiffnessRule;
@@ -229,7 +229,18 @@ fn settling_box_with(
         if !kernel_adds {
             sim.world.remove_resource::<ForcesScattered>();
         }
+        sim.world.init_resource::<KernelAdds>();
+        sim.add_systems(
+            StepSystems::Accumulate,
+            count_kernel_adds.before(accumulate_forces),
+        );
         sim.step_n(600).unwrap();
+        let adds = sim.world.resource::<KernelAdds>().0;
+        assert_eq!(
+            adds,
+            if kernel_adds { 600 } else { 0 },
+            "steps the kernel added"
+        );
         let runs = &sim.world.resource::<ContactAdjacency>().runs;
         assert_eq!(runs.len(), threads, "one run of balls a thread");
         assert!(
@@ -253,6 +264,17 @@ fn settling_box_with(
         out.sort();
         out
     })
+}
+
+/// Steps in which the force kernel added the rows onto the balls.
+#[derive(Resource, Default)]
+struct KernelAdds(u64);
+
+/// Counts the steps whose kernel set `ForcesScattered`, before accumulation takes it.
+fn count_kernel_adds(flag: Option<Res<ForcesScattered>>, mut adds: ResMut<KernelAdds>) {
+    if flag.is_some_and(|f| f.0) {
+        adds.0 += 1;
+    }
 }
 
 #[test]

@@ -161,8 +161,9 @@ fn force_windows_run_the_kernel_on_the_middle_rows_only() {
 /// Accumulation reads a ball's own contacts as one run of the table when the table is in
 /// `(a, b)` order (it is, after every rebuild); the ball forces and torques are the same
 /// bits as walking the ball's contact list entry by entry, which it falls back to otherwise.
-/// On one thread the kernel makes that pass inside the step: accumulation run alone after
-/// the step gives the step's sums again (the contact columns, moments too, are current).
+/// In a step the kernel makes that pass over each run (at 1 and 2 threads): accumulation run
+/// alone after the step gives the step's sums again (the contact columns, moments too, are
+/// current).
 #[test]
 fn accumulation_over_own_rows_gives_the_bits_of_the_list_walk() {
     use bevy_ecs::prelude::*;

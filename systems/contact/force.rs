@@ -1098,12 +1098,12 @@ mod tests {
 
     /// Two steps of the scene, through the Hooke kernel or the general one.
     fn run(s: &Scene, rotation: bool, general: bool, viscous: bool) -> Outputs {
-        run_adding(s, rotation, general, viscous, None).0
+        steps_adding(s, rotation, general, viscous, None).0
     }
 
     /// [`run`], whose second step adds its rows onto ball sums over `runs` if given; returns
     /// the sums too (zero if not adding).
-    fn run_adding(
+    fn steps_adding(
         s: &Scene,
         rotation: bool,
         general: bool,
@@ -1226,9 +1226,9 @@ mod tests {
                     "runs of {run_length}, general {general}, rotation {rotation}, \
                      viscous {viscous}"
                 );
-                let (stored, ..) = run_adding(&s, rotation, general, viscous, None);
+                let (stored, ..) = steps_adding(&s, rotation, general, viscous, None);
                 let (added, force, torque) =
-                    run_adding(&s, rotation, general, viscous, Some(&adj.runs));
+                    steps_adding(&s, rotation, general, viscous, Some(&adj.runs));
                 // every output column, the moments too (gathered lists read them)
                 let (b, c) = (bits(&stored), bits(&added));
                 assert_eq!(b, c, "{case}: contact outputs");
