@@ -1269,6 +1269,32 @@ mod tests {
         }
     }
 
+    /// The kernel adds rows only over runs that cut this table's balls and rows end to end:
+    /// another table's length, another ball count, no runs, a gap or an overlap between
+    /// runs, or a table not in `(a, b)` order each send it back to the plain kernel.
+    #[test]
+    fn runs_cover_only_the_table_they_were_cut_for() {
+        let s = scene();
+        let (n, rows) = (s.position.len(), s.ends.len());
+        let adj = build_adjacency_with(n, &s.ends, &[], RunCut::Length(16));
+        assert!(runs_cover(&adj, n, rows));
+        assert!(!runs_cover(&adj, n, rows + 1), "a longer table");
+        assert!(!runs_cover(&adj, n, rows - 1), "a shorter table");
+        assert!(!runs_cover(&adj, n + 1, rows), "more balls");
+        let mut no_runs = adj.clone();
+        no_runs.runs.clear();
+        assert!(!runs_cover(&no_runs, n, rows), "no runs");
+        let mut gap = adj.clone();
+        gap.runs[2].rows_start += 1;
+        assert!(!runs_cover(&gap, n, rows), "rows between two runs");
+        let mut overlap = adj.clone();
+        overlap.runs[1].balls_end += 1;
+        assert!(!runs_cover(&overlap, n, rows), "balls in two runs");
+        let mut unordered = adj.clone();
+        unordered.own_first.clear();
+        assert!(!runs_cover(&unordered, n, rows), "a table in another order");
+    }
+
     fn bits(o: &Outputs) -> Vec<u64> {
         let mut b = Vec::new();
         for i in 0..o.0.len() {
