@@ -632,10 +632,9 @@ fn for_runs_adding<const ROTATION: bool>(
 /// One run's rows (`columns`) block by block, each block added onto the run's balls
 /// (`force`, `torque`) right after it.
 ///
-/// Never inlined: so it is one function, called from one place in the recursion, with
-/// `block` inlined into its loop. Inlined into the recursion, `block` was not, and the
-/// paper scene's step at 1 thread timed about 5% slower (docs/performance.md, "Tenth
-/// session").
+/// Never inlined: so it is one function, called from one place in the recursion, and
+/// `block` can be inlined into its loop. Inlined into the recursion, the paper scene's step
+/// at 1 thread timed about 5% slower (docs/performance.md, "Tenth session").
 #[inline(never)]
 fn run_adding<const ROTATION: bool>(
     columns: ContactColumns,
