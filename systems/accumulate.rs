@@ -238,23 +238,28 @@ pub fn add_run_rows<const ROTATION: bool>(
     force: &mut [Force],
     torque: &mut [Torque],
 ) {
-    let base = run.balls_start as usize;
+    // the interior balls' sums, indexed from `interior`: one unsigned test per body finds a
+    // ball of the interior, and also rejects heads, balls past the run and walls (whose
+    // `b` has the top bit set), with no bounds check left to make
+    let heads = (run.interior.max(run.balls_start) - run.balls_start) as usize;
     let interior = run.interior as usize;
-    let end = base + force.len();
+    let heads = heads.min(force.len());
+    let force = &mut force[heads..];
+    let n = force.len();
+    let torque = &mut torque[heads..][..n];
     for ((e, cf), cm) in ends.iter().zip(cforce).zip(cmoment) {
-        let a = e.a as usize;
-        if a >= interior {
-            force[a - base].0 -= cf.0;
+        let a = (e.a as usize).wrapping_sub(interior);
+        if a < n {
+            force[a].0 -= cf.0;
             if ROTATION {
-                torque[a - base].0 += cm.on_a;
+                torque[a].0 += cm.on_a;
             }
         }
-        let b = e.b as usize;
-        // a wall's `b` has the top bit set, so it is never below `end`
-        if b >= interior && b < end {
-            force[b - base].0 += cf.0;
+        let b = (e.b as usize).wrapping_sub(interior);
+        if b < n {
+            force[b].0 += cf.0;
             if ROTATION {
-                torque[b - base].0 += cm.on_b;
+                torque[b].0 += cm.on_b;
             }
         }
     }

@@ -377,20 +377,25 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 ) {
     // a closure for each driver, each called from one place, so that each is inlined into
     // its loop: with one closure for both, the parallel kernel timed about 6% slower at 2
-    // threads (docs/performance.md, "Ninth session")
+    // threads (docs/performance.md, "Ninth session"). The adding driver's closure is marked
+    // `inline(always)`: when the adds got shorter, the compiler stopped inlining it, and the
+    // peer scene's kernel ran 5% more instructions (callgrind, "Tenth session")
     match sums {
         None => for_each_block(columns, |ends, stiffness, scratch, out| {
             general_block::<SHEAR, ROTATION, VISCOUS>(
                 balls, walls, models, dt, ends, stiffness, scratch, out,
             )
         }),
-        Some(sums) => {
-            for_each_run_adding::<ROTATION>(columns, sums, |ends, stiffness, scratch, out| {
+        Some(sums) => for_each_run_adding::<ROTATION>(
+            columns,
+            sums,
+            #[inline(always)]
+            |ends, stiffness, scratch, out| {
                 general_block::<SHEAR, ROTATION, VISCOUS>(
                     balls, walls, models, dt, ends, stiffness, scratch, out,
                 )
-            })
-        }
+            },
+        ),
     }
 }
 
@@ -439,14 +444,19 @@ fn hooke_kernel<const ROTATION: bool>(
     columns: ContactColumns,
     sums: Option<RunSums>,
 ) {
-    // a closure for each driver, as in `kernel`
+    // a closure for each driver, the adding one always inlined, as in `kernel`
     match sums {
         None => for_each_block(columns, |ends, _, scratch, out| {
             hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
         }),
-        Some(sums) => for_each_run_adding::<ROTATION>(columns, sums, |ends, _, scratch, out| {
-            hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
-        }),
+        Some(sums) => for_each_run_adding::<ROTATION>(
+            columns,
+            sums,
+            #[inline(always)]
+            |ends, _, scratch, out| {
+                hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
+            },
+        ),
     }
 }
 
