@@ -94,17 +94,13 @@ pub fn accumulate_forces(
     let added_by_kernel = scattered
         .as_deref_mut()
         .is_some_and(|s| std::mem::take(&mut s.0));
-    let runs_cover = !adj.own_first.is_empty()
-        && adj.runs.first().is_some_and(|r| r.balls_start == 0)
-        && adj
-            .runs
-            .last()
-            .is_some_and(|r| r.balls_end as usize == force.len());
+    let runs_cover = adj.runs_cover(force.len(), ends.len());
     let outputs = &outputs;
     let balls = || {
         if added_by_kernel {
             // this step's kernel found runs that cover the balls and the rows
-            // (`runs_cover`), and added every run's rows onto its interior balls
+            // (`ContactAdjacency::runs_cover`), and added every run's rows onto its
+            // interior balls
             gather_run_heads(adj, outputs, force, torque, rotation);
         } else if runs_cover {
             accumulate_runs(adj, outputs, &adj.runs, force, torque, rotation);
@@ -138,16 +134,30 @@ fn gather_every_ball(
     torque: &mut [Torque],
     rotation: bool,
 ) {
+    gather_balls(adj, outputs, 0, force, torque, rotation, ROWS_PER_TASK);
+}
+
+/// Balls `first..` (`force` and `torque` are theirs) gather their lists onto their sums, in
+/// tasks of `per_task` balls.
+fn gather_balls(
+    adj: &ContactAdjacency,
+    c: &ContactOutputs,
+    first: usize,
+    force: &mut [Force],
+    torque: &mut [Torque],
+    rotation: bool,
+    per_task: usize,
+) {
     (
-        force.par_chunks_mut(ROWS_PER_TASK),
-        torque.par_chunks_mut(ROWS_PER_TASK),
+        force.par_chunks_mut(per_task),
+        torque.par_chunks_mut(per_task),
     )
         .into_par_iter()
         .enumerate()
-        .for_each(|(c, (fchunk, tchunk))| {
-            let base = c * ROWS_PER_TASK;
-            for (k, (f, t)) in fchunk.iter_mut().zip(tchunk).enumerate() {
-                let (fi, ti) = gathered(adj, outputs, base + k, rotation);
+        .for_each(|(k, (f, t))| {
+            let start = first + k * per_task;
+            for (i, (f, t)) in (start..).zip(f.iter_mut().zip(t)) {
+                let (fi, ti) = gathered(adj, c, i, rotation);
                 f.0 += fi;
                 if rotation {
                     t.0 += ti;
@@ -282,23 +292,8 @@ fn gather_run_heads(
 ) {
     for run in &adj.runs {
         let heads = run.balls_start as usize..(run.interior.min(run.balls_end)) as usize;
-        let start = heads.start;
-        (
-            force[heads.clone()].par_chunks_mut(HEADS_PER_TASK),
-            torque[heads].par_chunks_mut(HEADS_PER_TASK),
-        )
-            .into_par_iter()
-            .enumerate()
-            .for_each(|(k, (f, t))| {
-                let first = start + k * HEADS_PER_TASK;
-                for (i, (f, t)) in (first..).zip(f.iter_mut().zip(t)) {
-                    let (fi, ti) = gathered(adj, c, i, rotation);
-                    f.0 += fi;
-                    if rotation {
-                        t.0 += ti;
-                    }
-                }
-            });
+        let (f, t) = (&mut force[heads.clone()], &mut torque[heads.clone()]);
+        gather_balls(adj, c, heads.start, f, t, rotation, HEADS_PER_TASK);
     }
 }
 

@@ -63,6 +63,25 @@ pub struct ContactAdjacency {
 }
 
 impl ContactAdjacency {
+    /// Whether the [`BallRun`]s cut `balls` balls and `rows` rows of a table in `(a, b)`
+    /// order end to end: then one pass over each run's rows in row order gives each interior
+    /// ball its list's sums. The force kernel and accumulation both ask this.
+    pub fn runs_cover(&self, balls: usize, rows: usize) -> bool {
+        let (Some(first), Some(last)) = (self.runs.first(), self.runs.last()) else {
+            return false;
+        };
+        !self.own_first.is_empty()
+            && self.offsets.len() == balls + 1
+            && first.balls_start == 0
+            && first.rows_start == 0
+            && last.balls_end as usize == balls
+            && last.rows_end as usize == rows
+            && self
+                .runs
+                .windows(2)
+                .all(|w| w[0].balls_end == w[1].balls_start && w[0].rows_end == w[1].rows_start)
+    }
+
     /// Balls whose run adds their rows' forces to them in row order (none without runs).
     pub fn interior_balls(&self) -> usize {
         self.runs
@@ -649,7 +668,8 @@ impl RowMoves {
 /// cut so that the runs cost the same (`balanced_run_starts`): each thread then computes and
 /// adds its run's rows in one pass, and only the runs' heads gather their lists. When fewer
 /// than three balls in four are interior, the runs are dropped and accumulation gathers
-/// every ball in small tasks, as before runs. The sums do not depend on the runs, so neither do the results.
+/// every ball in small tasks, as before runs. The sums do not depend on the runs, so
+/// neither do the results.
 pub fn build_adjacency(
     n: usize,
     ends: &[ContactEnds],

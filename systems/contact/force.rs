@@ -144,7 +144,7 @@ pub fn wall_snapshots(walls: &WallQuery, out: &mut Vec<Option<WallSnapshot>>) {
 
 /// Computes every contact force of this step (set [`crate::simulation::StepSystems::ContactForces`]).
 ///
-/// When the last rebuild cut the balls into runs that cover the table ([`runs_cover`]), each
+/// When the last rebuild cut the balls into runs that cover the table ([`ContactAdjacency::runs_cover`]), each
 /// run's rows go through the kernel in one task, which adds each block's rows onto the run's
 /// interior balls while they are in cache, as accumulation's pass would, and tells
 /// accumulation so ([`ForcesScattered`]) (docs/performance.md, "Ninth session" and "Tenth
@@ -167,60 +167,39 @@ pub fn compute_contact_forces(
         features: *features,
         dt: time_step.dt,
     };
-    let Some(flag) = scattered.as_deref_mut() else {
-        contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
-        return;
-    };
-    flag.0 = false;
-    let runs = adjacency
-        .as_deref()
-        .filter(|adj| runs_cover(adj, sums.iter().len(), contacts.iter().len()))
-        .map(|adj| adj.runs.as_slice());
-    let Some(runs) = runs else {
-        contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
-        return;
-    };
-    let Some((mut force, mut torque)) = sums
+    let mut sum_chunk = sums
         .contiguous_iter_mut()
         .ok()
-        .and_then(|c| single_chunk(c, "balls"))
-    else {
-        contact_forces_on_rows(&balls, &walls, &mut contacts, scene, None, &mut wall_cache);
-        return;
+        .and_then(|c| single_chunk(c, "balls"));
+    let runs = match (&sum_chunk, adjacency.as_deref(), scattered.is_some()) {
+        (Some((force, _)), Some(adj), true)
+            if adj.runs_cover(force.len(), contacts.iter().len()) =>
+        {
+            Some(adj.runs.as_slice())
+        }
+        _ => None,
     };
-    let sums = RunSums {
-        runs,
-        force: force.bypass_change_detection(),
-        torque: torque.bypass_change_detection(),
+    let run_sums = match (runs, sum_chunk.as_mut()) {
+        (Some(runs), Some((force, torque))) => Some(RunSums {
+            runs,
+            force: force.bypass_change_detection(),
+            torque: torque.bypass_change_detection(),
+        }),
+        _ => None,
     };
-    flag.0 = kernel_on(
+    let adding = run_sums.is_some();
+    let ran = kernel_on(
         &balls,
         &walls,
         &mut contacts,
         scene,
         None,
-        Some(sums),
+        run_sums,
         &mut wall_cache,
     );
-}
-
-/// Whether the [`BallRun`]s of `adj` cut `balls` balls and `rows` rows of a table in `(a, b)`
-/// order: then one pass over each run's rows in row order gives each interior ball its
-/// list's sums.
-pub fn runs_cover(adj: &ContactAdjacency, balls: usize, rows: usize) -> bool {
-    let (Some(first), Some(last)) = (adj.runs.first(), adj.runs.last()) else {
-        return false;
-    };
-    !adj.own_first.is_empty()
-        && adj.offsets.len() == balls + 1
-        && first.balls_start == 0
-        && first.rows_start == 0
-        && last.balls_end as usize == balls
-        && last.rows_end as usize == rows
-        && adj
-            .runs
-            .windows(2)
-            .all(|w| w[0].balls_end == w[1].balls_start && w[0].rows_end == w[1].rows_start)
+    if let Some(flag) = scattered.as_deref_mut() {
+        flag.0 = adding && ran;
+    }
 }
 
 /// The ball sums the kernel adds its rows onto, run by run.
@@ -1217,7 +1196,7 @@ mod tests {
         let n = s.position.len();
         for run_length in [n, 64, 16, 3] {
             let adj = build_adjacency_with(n, &s.ends, &[], RunCut::Length(run_length));
-            assert!(runs_cover(&adj, n, s.ends.len()));
+            assert!(adj.runs_cover(n, s.ends.len()));
             assert_eq!(adj.runs.len(), n.div_ceil(run_length));
             let interior = |i: usize| {
                 adj.runs
@@ -1286,22 +1265,22 @@ mod tests {
         let s = scene();
         let (n, rows) = (s.position.len(), s.ends.len());
         let adj = build_adjacency_with(n, &s.ends, &[], RunCut::Length(16));
-        assert!(runs_cover(&adj, n, rows));
-        assert!(!runs_cover(&adj, n, rows + 1), "a longer table");
-        assert!(!runs_cover(&adj, n, rows - 1), "a shorter table");
-        assert!(!runs_cover(&adj, n + 1, rows), "more balls");
+        assert!(adj.runs_cover(n, rows));
+        assert!(!adj.runs_cover(n, rows + 1), "a longer table");
+        assert!(!adj.runs_cover(n, rows - 1), "a shorter table");
+        assert!(!adj.runs_cover(n + 1, rows), "more balls");
         let mut no_runs = adj.clone();
         no_runs.runs.clear();
-        assert!(!runs_cover(&no_runs, n, rows), "no runs");
+        assert!(!no_runs.runs_cover(n, rows), "no runs");
         let mut gap = adj.clone();
         gap.runs[2].rows_start += 1;
-        assert!(!runs_cover(&gap, n, rows), "rows between two runs");
+        assert!(!gap.runs_cover(n, rows), "rows between two runs");
         let mut overlap = adj.clone();
         overlap.runs[1].balls_end += 1;
-        assert!(!runs_cover(&overlap, n, rows), "balls in two runs");
+        assert!(!overlap.runs_cover(n, rows), "balls in two runs");
         let mut unordered = adj.clone();
         unordered.own_first.clear();
-        assert!(!runs_cover(&unordered, n, rows), "a table in another order");
+        assert!(!unordered.runs_cover(n, rows), "a table in another order");
     }
 
     fn bits(o: &Outputs) -> Vec<u64> {
