@@ -542,27 +542,51 @@ fn for_each_block(
         .into_par_iter()
         .for_each(
             |((ends, stiffness), state, reading, shear, force, moments)| {
-                let mut scratch = BlockScratch {
-                    separations: [Separation::default(); BLOCK],
-                    touching: [0; BLOCK],
+                let columns = ContactColumns {
+                    ends,
+                    stiffness,
+                    state,
+                    reading,
+                    shear,
+                    force,
+                    moments,
                 };
-                for start in (0..ends.len()).step_by(BLOCK) {
-                    let rows = start..(start + BLOCK).min(ends.len());
-                    block(
-                        &ends[rows.clone()],
-                        &stiffness[rows.clone()],
-                        &mut scratch,
-                        BlockOutputs {
-                            state: &mut state[rows.clone()],
-                            reading: &mut reading[rows.clone()],
-                            shear: &mut shear[rows.clone()],
-                            force: &mut force[rows.clone()],
-                            moments: &mut moments[rows],
-                        },
-                    );
-                }
+                blocks_in_order(columns, &block, |_, _, _| {});
             },
         );
+}
+
+/// Runs `block` on each block of [`BLOCK`] rows of `columns` in row order, with one scratch
+/// for all, and then `after` on the block's ends, forces and moments: the loop of a task of
+/// [`for_each_block`] and of a run of [`for_each_run_adding`].
+#[inline(always)]
+fn blocks_in_order(
+    columns: ContactColumns,
+    block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
+    mut after: impl FnMut(&[ContactEnds], &[ContactForce], &[ContactMoments]),
+) {
+    let mut scratch = BlockScratch {
+        separations: [Separation::default(); BLOCK],
+        touching: [0; BLOCK],
+    };
+    let n = columns.ends.len();
+    for start in (0..n).step_by(BLOCK) {
+        let rows = start..(start + BLOCK).min(n);
+        let ends = &columns.ends[rows.clone()];
+        block(
+            ends,
+            &columns.stiffness[rows.clone()],
+            &mut scratch,
+            BlockOutputs {
+                state: &mut columns.state[rows.clone()],
+                reading: &mut columns.reading[rows.clone()],
+                shear: &mut columns.shear[rows.clone()],
+                force: &mut columns.force[rows.clone()],
+                moments: &mut columns.moments[rows.clone()],
+            },
+        );
+        after(ends, &columns.force[rows.clone()], &columns.moments[rows]);
+    }
 }
 
 /// Runs `block` on every block of [`BLOCK`] rows, one task for each run of `sums`, in row
@@ -632,35 +656,9 @@ fn run_adding<const ROTATION: bool>(
     torque: &mut [Torque],
     block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
 ) {
-    let mut scratch = BlockScratch {
-        separations: [Separation::default(); BLOCK],
-        touching: [0; BLOCK],
-    };
-    let n = columns.ends.len();
-    for start in (0..n).step_by(BLOCK) {
-        let rows = start..(start + BLOCK).min(n);
-        let ends = &columns.ends[rows.clone()];
-        block(
-            ends,
-            &columns.stiffness[rows.clone()],
-            &mut scratch,
-            BlockOutputs {
-                state: &mut columns.state[rows.clone()],
-                reading: &mut columns.reading[rows.clone()],
-                shear: &mut columns.shear[rows.clone()],
-                force: &mut columns.force[rows.clone()],
-                moments: &mut columns.moments[rows.clone()],
-            },
-        );
-        add_run_rows::<ROTATION>(
-            ends,
-            &columns.force[rows.clone()],
-            &columns.moments[rows],
-            run,
-            force,
-            torque,
-        );
-    }
+    blocks_in_order(columns, block, |ends, cforce, cmoment| {
+        add_run_rows::<ROTATION>(ends, cforce, cmoment, run, force, torque)
+    });
 }
 
 /// A task's working space for one block at a time, made once per task.
