@@ -802,6 +802,29 @@ pub fn paper_timings(
     Ok(out)
 }
 
+/// Bytes a step's force kernel streams over, MB: the contact table's columns it reads or
+/// writes (`pairs` rows) and the ball columns it reads or adds onto (`balls` rows). Set
+/// against `csbdem bench --scene memory`, it says whether the table stays in cache.
+pub fn kernel_working_set(pairs: usize, balls: usize) -> (f64, f64) {
+    use std::mem::size_of;
+    let row = size_of::<ContactEnds>()
+        + size_of::<ContactStiffness>()
+        + size_of::<ContactState>()
+        + size_of::<ContactReading>()
+        + size_of::<ShearForce>()
+        + size_of::<ContactForce>()
+        + size_of::<ContactMoments>();
+    let ball = size_of::<Position>()
+        + size_of::<Velocity>()
+        + size_of::<AngularVelocity>()
+        + size_of::<Radius>()
+        + size_of::<Mass>()
+        + size_of::<Force>()
+        + size_of::<Torque>();
+    let mb = |bytes: usize| bytes as f64 / (1024.0 * 1024.0);
+    (mb(pairs * row), mb(balls * ball))
+}
+
 /// Prints a paper-scene timing as `prefix_key=value` lines.
 pub fn print_paper(prefix: &str, t: &PaperTiming) {
     println!("{prefix}_balls={}", t.balls);
@@ -821,6 +844,12 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
     );
     println!("{prefix}_ns_per_contact_step={:.2}", t.ns_per_contact_step);
     println!("{prefix}_listed_pairs={} (at the end)", t.pairs);
+    let (table, balls) = kernel_working_set(t.pairs, t.balls);
+    println!(
+        "{prefix}_kernel_working_set_mb={:.1} (contact columns {table:.1}, ball columns \
+         {balls:.1}; against `--scene memory`)",
+        table + balls
+    );
     print_systems(prefix, &t.systems, t.core);
     for (rows, ns) in &t.force_windows {
         println!(

@@ -144,7 +144,8 @@ pub enum Command {
     /// Time fixed scenes and print `key=value` figures.
     Bench {
         /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction),
-        /// `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history) or
+        /// `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history),
+        /// `memory` (the machine's streaming bandwidth by working set) or
         /// `paper` (the CSB uniaxial loading at ball scales 3.0, 1.5 and 1.0).
         #[arg(long, default_value = "core")]
         scene: String,
@@ -413,22 +414,17 @@ fn bench(scene: &str, threads: &[usize], steps: Option<u64>, options: &BenchOpti
             return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out, skin);
         }
         "paper" => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
+        "memory" => return bench_memory(&threads, steps),
         _ => {
-            eprintln!("error: unknown scene `{scene}`; scenes: core, peer, paper");
+            eprintln!("error: unknown scene `{scene}`; scenes: core, peer, paper, memory");
             return ExitCode::from(2);
         }
     }
     let steps = steps.unwrap_or(1000);
     for &n in &threads {
-        let pool = match rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build()
-        {
+        let pool = match bench_pool(n) {
             Ok(p) => p,
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
-            }
+            Err(code) => return code,
         };
         for (label, shear, rotation) in [("frictionless", false, false), ("friction", true, true)] {
             let result = pool.install(|| {
@@ -442,6 +438,43 @@ fn bench(scene: &str, threads: &[usize], steps: Option<u64>, options: &BenchOpti
                     return ExitCode::FAILURE;
                 }
             }
+        }
+    }
+    ExitCode::SUCCESS
+}
+
+/// A pool of `n` threads for one timing, or the exit code after printing why there is none.
+fn bench_pool(n: usize) -> Result<rayon::ThreadPool, ExitCode> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n.max(1))
+        .build()
+        .map_err(|e| {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        })
+}
+
+/// `csbdem bench --scene memory`: the STREAM triad at each working set and thread count, so
+/// that the paper scene's contact table ([`crate::bench::kernel_working_set`]) can be set
+/// against where the machine's bandwidth falls.
+fn bench_memory(threads: &[usize], steps: Option<u64>) -> ExitCode {
+    use crate::memory_stream::{TRIAD_WORKING_SETS_MB, passes_for, triad};
+    if steps.is_some() {
+        eprintln!("error: --steps does not apply to the memory scene (`--scene memory`)");
+        return ExitCode::from(2);
+    }
+    for &n in threads {
+        let pool = match bench_pool(n) {
+            Ok(p) => p,
+            Err(code) => return code,
+        };
+        for mb in TRIAD_WORKING_SETS_MB {
+            let (figure, _) = pool.install(|| triad(mb, passes_for(mb)));
+            println!(
+                "csbdem_memory_t{n}_triad_{mb}mb_gb_per_s={:.1} (a = b + 3 c over {mb} MB in \
+                 all, 24 counted bytes per element, fastest pass)",
+                figure.gb_per_s
+            );
         }
     }
     ExitCode::SUCCESS
@@ -499,12 +532,9 @@ fn bench_peer(
 ) -> ExitCode {
     use crate::bench;
     for &n in threads {
-        let pool = match rayon::ThreadPoolBuilder::new().num_threads(n).build() {
+        let pool = match bench_pool(n) {
             Ok(p) => p,
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
-            }
+            Err(code) => return code,
         };
         let result = pool.install(|| {
             let mut sim = bench::peer_scene_with_skin(root, skin)?;

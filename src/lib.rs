@@ -22,6 +22,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod checkpoint;
 pub mod cli;
+pub mod memory_stream;
 pub mod runner;
 pub mod scenario;
 pub mod speed_error;

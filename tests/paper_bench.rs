@@ -51,3 +51,39 @@ fn bench_scales_outside_the_paper_scales_are_refused() {
     assert_eq!(peer.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&peer.stderr).contains("paper scene only"));
 }
+
+/// The memory scene prints the triad at every working set and thread count, each a finite
+/// positive figure; it has no steps to take, so `--steps` is refused.
+#[test]
+fn memory_bench_prints_the_triad_at_each_working_set() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .args(["bench", "--scene", "memory", "--threads", "1"])
+        .output()
+        .expect("csbdem runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    for mb in csbdem::memory_stream::TRIAD_WORKING_SETS_MB {
+        let key = format!("csbdem_memory_t1_triad_{mb}mb_gb_per_s=");
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&key))
+            .unwrap_or_else(|| panic!("no {key} in {text}"));
+        let value: f64 = line[key.len()..]
+            .split_whitespace()
+            .next()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no figure in {line}"));
+        assert!(value.is_finite() && value > 0.0, "{line}");
+    }
+    let steps = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .args(["bench", "--scene", "memory", "--steps", "5"])
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(steps.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&steps.stderr).contains("memory scene"));
+    assert!(steps.stdout.is_empty(), "nothing timed");
+}
