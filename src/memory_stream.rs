@@ -1,8 +1,8 @@
 //! What the machine can stream: the STREAM triad (`a = b + s c`) over working sets from
 //! inside the caches to far beyond them. A contact table larger than what the machine keeps
-//! in cache is streamed from memory every step, so the paper scene's time per ball-step at
-//! scale 1.0 is set against where this curve falls (`csbdem bench --scene memory`;
-//! docs/performance.md, "Eleventh session").
+//! in cache is streamed from memory every step, so a scene's working set (the paper bench's
+//! `kernel_working_set_mb`) is set against where this curve falls (`csbdem bench --scene
+//! memory`; docs/performance.md, "Eleventh session").
 
 use std::time::Instant;
 
@@ -29,8 +29,8 @@ pub struct TriadFigure {
 
 /// The triad over `megabytes` MB in the current rayon pool, each thread on one contiguous
 /// share of the arrays; the fastest of `passes` passes after a first one that touches the
-/// memory. Returns the figure and the arrays' last element of `a`, which the caller checks
-/// (so the work cannot be left out).
+/// memory. Returns the figure and the last element of `a`, so that a test can check that
+/// the work was done.
 pub fn triad(megabytes: usize, passes: usize) -> (TriadFigure, f64) {
     let n = (megabytes * 1024 * 1024 / TRIAD_BYTES_PER_ELEMENT).max(1);
     let b: Vec<f64> = (0..n).map(|i| i as f64).collect();
