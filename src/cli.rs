@@ -152,7 +152,8 @@ pub enum Command {
         /// Thread counts to time (default: 1 and 2).
         #[arg(long)]
         threads: Vec<usize>,
-        /// Timed steps (default: 1000 for `core`, 3000 for `peer`).
+        /// Timed steps (default: 1000 for `core`, 3000 for `peer`, 500 for `paper`; `memory` takes
+        /// none).
         #[arg(long)]
         steps: Option<u64>,
         /// Warm-up steps before the timed ones (default: 200).
@@ -458,7 +459,7 @@ fn bench_pool(n: usize) -> Result<rayon::ThreadPool, ExitCode> {
 /// that the paper scene's contact table ([`crate::bench::kernel_working_set`]) can be set
 /// against where the machine's bandwidth falls.
 fn bench_memory(threads: &[usize], steps: Option<u64>) -> ExitCode {
-    use crate::memory_stream::{TRIAD_WORKING_SETS_MB, passes_for, triad};
+    use crate::memory_stream::{TRIAD_BYTES_PER_ELEMENT, TRIAD_WORKING_SETS_MB, passes_for, triad};
     if steps.is_some() {
         eprintln!("error: --steps does not apply to the memory scene (`--scene memory`)");
         return ExitCode::from(2);
@@ -469,10 +470,11 @@ fn bench_memory(threads: &[usize], steps: Option<u64>) -> ExitCode {
             Err(code) => return code,
         };
         for mb in TRIAD_WORKING_SETS_MB {
-            let (figure, _) = pool.install(|| triad(mb, passes_for(mb)));
+            let (figure, last) = pool.install(|| triad(mb, passes_for(mb)));
+            std::hint::black_box(last);
             println!(
                 "csbdem_memory_t{n}_triad_{mb}mb_gb_per_s={:.1} (a = b + 3 c over {mb} MB in \
-                 all, 24 counted bytes per element, fastest pass)",
+                 all, {TRIAD_BYTES_PER_ELEMENT} counted bytes per element, fastest pass)",
                 figure.gb_per_s
             );
         }

@@ -27,9 +27,10 @@ pub struct TriadFigure {
     pub gb_per_s: f64,
 }
 
-/// The triad over `megabytes` MB in the current rayon pool, each thread on one contiguous
-/// share of the arrays; the fastest of `passes` passes after a first one that touches the
-/// memory. Returns the figure and the last element of `a`, so that a test can check that
+/// The triad over `megabytes` MB (2^20 bytes, the three arrays together) in the current
+/// rayon pool, the arrays cut into one contiguous share per thread (rayon decides which
+/// thread takes which); the fastest of `passes` passes after a first one that touches the
+/// memory. At 1 MB a pass lasts microseconds, so the fork and join weigh on that figure. Returns the figure and the last element of `a`, so that a test can check that
 /// the work was done.
 pub fn triad(megabytes: usize, passes: usize) -> (TriadFigure, f64) {
     let n = (megabytes * 1024 * 1024 / TRIAD_BYTES_PER_ELEMENT).max(1);
