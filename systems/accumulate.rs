@@ -103,7 +103,12 @@ pub fn accumulate_forces(
             // interior balls
             gather_run_heads(adj, outputs, force, torque, rotation);
         } else if runs_cover {
-            accumulate_runs(adj, outputs, &adj.runs, force, torque, rotation);
+            let sums = RunSums {
+                runs: &adj.runs,
+                force,
+                torque,
+            };
+            accumulate_runs(adj, outputs, sums, rotation);
         } else {
             gather_every_ball(adj, outputs, force, torque, rotation);
         }
@@ -154,16 +159,26 @@ fn gather_balls(
     )
         .into_par_iter()
         .enumerate()
-        .for_each(|(k, (f, t))| {
-            let start = first + k * per_task;
-            for (i, (f, t)) in (start..).zip(f.iter_mut().zip(t)) {
-                let (fi, ti) = gathered(adj, c, i, rotation);
-                f.0 += fi;
-                if rotation {
-                    t.0 += ti;
-                }
-            }
-        });
+        .for_each(|(k, (f, t))| gather_onto(adj, c, first + k * per_task, f, t, rotation));
+}
+
+/// Balls `first..` (`force` and `torque` are theirs) gather their lists onto their sums, in
+/// one loop: a task of [`gather_balls`], and a run's heads in [`accumulate_run`].
+fn gather_onto(
+    adj: &ContactAdjacency,
+    c: &ContactOutputs,
+    first: usize,
+    force: &mut [Force],
+    torque: &mut [Torque],
+    rotation: bool,
+) {
+    for (i, (f, t)) in (first..).zip(force.iter_mut().zip(torque)) {
+        let (fi, ti) = gathered(adj, c, i, rotation);
+        f.0 += fi;
+        if rotation {
+            t.0 += ti;
+        }
+    }
 }
 
 /// The contact columns accumulation reads.
@@ -173,33 +188,56 @@ struct ContactOutputs<'a> {
     moments: &'a [ContactMoments],
 }
 
-/// The `runs` whose balls are `force` and `torque`, halved with `rayon::join` down to one
-/// run a task: no allocation, and each run's balls are one slice.
-fn accumulate_runs(
-    adj: &ContactAdjacency,
-    c: &ContactOutputs,
-    runs: &[BallRun],
-    force: &mut [Force],
-    torque: &mut [Torque],
-    rotation: bool,
-) {
-    match runs {
+/// The ball sums of some consecutive runs: the runs, and the sums of their balls (from the
+/// first run's `balls_start`). Accumulation's pass and the force kernel's both halve them
+/// down to one run a task ([`RunSums::halves`]), with no allocation.
+pub struct RunSums<'a> {
+    /// The runs that cut the balls and the rows; one task each.
+    pub runs: &'a [BallRun],
+    /// Ball forces.
+    pub force: &'a mut [Force],
+    /// Ball torques.
+    pub torque: &'a mut [Torque],
+}
+
+impl<'a> RunSums<'a> {
+    /// The first half of the runs and the rest, each with its balls' sums. At least two runs.
+    pub fn halves(self) -> (Self, Self) {
+        let (low, high) = self.runs.split_at(self.runs.len() / 2);
+        let cut = (high[0].balls_start - low[0].balls_start) as usize;
+        let (f_low, f_high) = self.force.split_at_mut(cut);
+        let (t_low, t_high) = self.torque.split_at_mut(cut);
+        (
+            RunSums {
+                runs: low,
+                force: f_low,
+                torque: t_low,
+            },
+            RunSums {
+                runs: high,
+                force: f_high,
+                torque: t_high,
+            },
+        )
+    }
+}
+
+/// Each of `sums.runs` over its own balls, halved with `rayon::join` down to one run a task.
+fn accumulate_runs(adj: &ContactAdjacency, c: &ContactOutputs, sums: RunSums, rotation: bool) {
+    match sums.runs {
         [] => {}
         [run] => {
             if rotation {
-                accumulate_run::<true>(adj, c, run, force, torque);
+                accumulate_run::<true>(adj, c, run, sums.force, sums.torque);
             } else {
-                accumulate_run::<false>(adj, c, run, force, torque);
+                accumulate_run::<false>(adj, c, run, sums.force, sums.torque);
             }
         }
         _ => {
-            let (low, high) = runs.split_at(runs.len() / 2);
-            let cut = (high[0].balls_start - low[0].balls_start) as usize;
-            let (f_low, f_high) = force.split_at_mut(cut);
-            let (t_low, t_high) = torque.split_at_mut(cut);
+            let (low, high) = sums.halves();
             rayon::join(
-                || accumulate_runs(adj, c, low, f_low, t_low, rotation),
-                || accumulate_runs(adj, c, high, f_high, t_high, rotation),
+                || accumulate_runs(adj, c, low, rotation),
+                || accumulate_runs(adj, c, high, rotation),
             );
         }
     }
@@ -225,13 +263,15 @@ fn accumulate_run<const ROTATION: bool>(
         force,
         torque,
     );
-    for i in base..interior.min(base + force.len()) {
-        let (f, t) = gathered(adj, c, i, ROTATION);
-        force[i - base].0 += f;
-        if ROTATION {
-            torque[i - base].0 += t;
-        }
-    }
+    let heads = (interior.max(base) - base).min(force.len());
+    gather_onto(
+        adj,
+        c,
+        base,
+        &mut force[..heads],
+        &mut torque[..heads],
+        ROTATION,
+    );
 }
 
 /// Adds rows of `run` (any consecutive rows of it, in order) onto its interior balls, whose
@@ -435,7 +475,12 @@ mod tests {
                 }
                 gather_run_heads(adj, c, &mut f, &mut t, rotation);
             } else {
-                accumulate_runs(adj, c, &adj.runs, &mut f, &mut t, rotation);
+                let sums = RunSums {
+                    runs: &adj.runs,
+                    force: &mut f,
+                    torque: &mut t,
+                };
+                accumulate_runs(adj, c, sums, rotation);
             }
             for i in 0..n {
                 let (gf, gt) = gathered(adj, c, i, rotation);

@@ -19,7 +19,7 @@ use super::{compression_softening_bond, hooke_history, linear, linear_contact_bo
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{ModelFeatures, TimeStep};
-use crate::systems::accumulate::{ForcesScattered, add_run_rows};
+use crate::systems::accumulate::{ForcesScattered, RunSums, add_run_rows};
 use crate::systems::broadphase::{BallRun, ContactAdjacency};
 use crate::table::single_chunk;
 
@@ -171,20 +171,19 @@ pub fn compute_contact_forces(
         .contiguous_iter_mut()
         .ok()
         .and_then(|c| single_chunk(c, "balls"));
-    let runs = match (&sum_chunk, adjacency.as_deref(), scattered.is_some()) {
-        (Some((force, _)), Some(adj), true)
-            if adj.runs_cover(force.len(), contacts.iter().len()) =>
-        {
-            Some(adj.runs.as_slice())
+    let rows = contacts.iter().len();
+    let run_sums = match (
+        sum_chunk.as_mut(),
+        adjacency.as_deref(),
+        scattered.is_some(),
+    ) {
+        (Some((force, torque)), Some(adj), true) if adj.runs_cover(force.len(), rows) => {
+            Some(RunSums {
+                runs: &adj.runs,
+                force: force.bypass_change_detection(),
+                torque: torque.bypass_change_detection(),
+            })
         }
-        _ => None,
-    };
-    let run_sums = match (runs, sum_chunk.as_mut()) {
-        (Some(runs), Some((force, torque))) => Some(RunSums {
-            runs,
-            force: force.bypass_change_detection(),
-            torque: torque.bypass_change_detection(),
-        }),
         _ => None,
     };
     let adding = run_sums.is_some();
@@ -200,16 +199,6 @@ pub fn compute_contact_forces(
     if let Some(flag) = scattered.as_deref_mut() {
         flag.0 = adding && ran;
     }
-}
-
-/// The ball sums the kernel adds its rows onto, run by run.
-pub struct RunSums<'a> {
-    /// The runs that cut the balls and the rows; one task each.
-    pub runs: &'a [BallRun],
-    /// Ball forces.
-    pub force: &'a mut [Force],
-    /// Ball torques.
-    pub torque: &'a mut [Torque],
 }
 
 /// Wall columns the kernel reads.
@@ -613,30 +602,13 @@ fn for_runs_adding<const ROTATION: bool>(
     match sums.runs {
         [] => {}
         [run] => run_adding::<ROTATION>(columns, run, sums.force, sums.torque, block),
-        runs => {
-            let (low, high) = runs.split_at(runs.len() / 2);
-            let rows = (high[0].rows_start - low[0].rows_start) as usize;
-            let balls = (high[0].balls_start - low[0].balls_start) as usize;
+        _ => {
+            let (low, high) = sums.halves();
+            let rows = (high.runs[0].rows_start - low.runs[0].rows_start) as usize;
             let (c_low, c_high) = columns.split_at(rows);
-            let (f_low, f_high) = sums.force.split_at_mut(balls);
-            let (t_low, t_high) = sums.torque.split_at_mut(balls);
             rayon::join(
-                || {
-                    let sums = RunSums {
-                        runs: low,
-                        force: f_low,
-                        torque: t_low,
-                    };
-                    for_runs_adding::<ROTATION>(c_low, sums, block)
-                },
-                || {
-                    let sums = RunSums {
-                        runs: high,
-                        force: f_high,
-                        torque: t_high,
-                    };
-                    for_runs_adding::<ROTATION>(c_high, sums, block)
-                },
+                || for_runs_adding::<ROTATION>(c_low, low, block),
+                || for_runs_adding::<ROTATION>(c_high, high, block),
             );
         }
     }
