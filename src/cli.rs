@@ -156,7 +156,8 @@ pub enum Command {
         /// none).
         #[arg(long)]
         steps: Option<u64>,
-        /// Warm-up steps before the timed ones (default: 200).
+        /// Warm-up steps before the timed ones (default: 200; `core` and `peer` only, the paper
+        /// scene has its own packing and release).
         #[arg(long)]
         warmup: Option<u64>,
         /// Folder for the peer scene's force history (default: out/bench).
@@ -211,9 +212,54 @@ pub enum StudyCommand {
     },
 }
 
-/// Parses the arguments and runs; errors go to stderr with a non-zero exit.
+/// Parses the arguments and runs; errors go to stderr with a non-zero exit. A reader that
+/// leaves early (`csbdem bench | head`) ends the program quietly with [`BROKEN_PIPE_EXIT`].
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    broken_pipe::quiet_its_panic();
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| dispatch(cli))) {
+        Ok(code) => code,
+        Err(payload) if broken_pipe::is_its_panic(payload.as_ref()) => {
+            ExitCode::from(BROKEN_PIPE_EXIT)
+        }
+        Err(payload) => std::panic::resume_unwind(payload),
+    }
+}
+
+/// Exit status when stdout's reader has gone: the shell's for a program stopped by SIGPIPE.
+pub const BROKEN_PIPE_EXIT: u8 = 141;
+
+/// Printing to a closed pipe. Rust ignores SIGPIPE, so `println!` panics on the write instead;
+/// the panic still unwinds (open output files are flushed as their writers drop), and only
+/// its message and backtrace are kept off the terminal. Any other failure to print, a full
+/// disk say, is still reported.
+mod broken_pipe {
+    use std::any::Any;
+
+    /// Whether a panic's payload is `println!`'s on a closed stdout pipe.
+    pub fn is_its_panic(payload: &(dyn Any + Send)) -> bool {
+        let text = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        text.starts_with("failed printing to stdout") && text.contains("Broken pipe")
+    }
+
+    /// Installs a panic hook that says nothing for that panic and defers to the one before
+    /// for every other.
+    pub fn quiet_its_panic() {
+        let before = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !is_its_panic(info.payload()) {
+                before(info);
+            }
+        }));
+    }
+}
+
+/// Runs the parsed command.
+fn dispatch(cli: Cli) -> ExitCode {
     match cli.command {
         Command::Sweep {
             scenario,
@@ -230,14 +276,14 @@ pub fn main() -> ExitCode {
             skin,
             scales,
         } => {
-            let out = out.unwrap_or_else(|| PathBuf::from("out").join("bench"));
             let options = BenchOptions {
-                warmup: warmup.unwrap_or(200),
+                steps,
+                warmup,
                 out,
                 skin,
                 scales,
             };
-            bench(&scene, &threads, steps, &options)
+            bench(&scene, &threads, &options)
         }
         Command::Calibrate {
             scenario,
@@ -362,28 +408,61 @@ fn install_interrupt_handler() {
     }
 }
 
-/// The scene-specific knobs of `csbdem bench`.
+/// The scene-specific knobs of `csbdem bench`, as given.
 struct BenchOptions {
-    warmup: u64,
-    out: PathBuf,
+    steps: Option<u64>,
+    warmup: Option<u64>,
+    out: Option<PathBuf>,
     skin: Option<f64>,
     scales: Vec<f64>,
+}
+
+/// The bench's scenes.
+const BENCH_SCENES: [&str; 4] = ["core", "peer", "paper", "memory"];
+
+impl BenchOptions {
+    /// Each given flag with the scenes that read it: a flag given to a scene that would
+    /// ignore it is refused, so that no figure is printed for a knob it did not turn.
+    fn given(&self) -> [(&'static str, bool, &'static [&'static str]); 5] {
+        [
+            ("--steps", self.steps.is_some(), &["core", "peer", "paper"]),
+            ("--warmup", self.warmup.is_some(), &["core", "peer"]),
+            ("--out", self.out.is_some(), &["peer"]),
+            ("--skin", self.skin.is_some(), &["peer"]),
+            ("--scales", !self.scales.is_empty(), &["paper"]),
+        ]
+    }
 }
 
 /// The paper scene's ball scales and their labels in the printed keys.
 const PAPER_SCALES: [(f64, &str); 3] = [(3.0, "s30"), (1.5, "s15"), (1.0, "s10")];
 
-fn bench(scene: &str, threads: &[usize], steps: Option<u64>, options: &BenchOptions) -> ExitCode {
+fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let (warmup, out, skin) = (options.warmup, options.out.as_path(), options.skin);
-    if skin.is_some() && scene != "peer" {
-        eprintln!("error: --skin applies to the peer scene only (`--scene peer`)");
+    if !BENCH_SCENES.contains(&scene) {
+        eprintln!(
+            "error: unknown scene `{scene}`; scenes: {}",
+            BENCH_SCENES.join(", ")
+        );
         return ExitCode::from(2);
     }
-    if !options.scales.is_empty() && scene != "paper" {
-        eprintln!("error: --scales applies to the paper scene only (`--scene paper`)");
-        return ExitCode::from(2);
+    for (flag, given, scenes) in options.given() {
+        if given && !scenes.contains(&scene) {
+            eprintln!(
+                "error: {flag} does not apply to the {scene} scene (`--scene {scene}`); it \
+                 applies to: {}",
+                scenes.join(", ")
+            );
+            return ExitCode::from(2);
+        }
     }
+    let steps = options.steps;
+    let warmup = options.warmup.unwrap_or(200);
+    let out = options
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join("bench"));
+    let skin = options.skin;
     let mut scales = Vec::new();
     for &x in &options.scales {
         match PAPER_SCALES.iter().find(|(s, _)| *s == x) {
@@ -412,14 +491,11 @@ fn bench(scene: &str, threads: &[usize], steps: Option<u64>, options: &BenchOpti
         "core" => {}
         "peer" => {
             let skin = skin.unwrap_or(crate::bench::PEER_SKIN);
-            return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, out, skin);
+            return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, &out, skin);
         }
         "paper" => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
-        "memory" => return bench_memory(&threads, steps),
-        _ => {
-            eprintln!("error: unknown scene `{scene}`; scenes: core, peer, paper, memory");
-            return ExitCode::from(2);
-        }
+        "memory" => return bench_memory(&threads),
+        _ => {}
     }
     let steps = steps.unwrap_or(1000);
     for &n in &threads {
@@ -458,12 +534,8 @@ fn bench_pool(n: usize) -> Result<rayon::ThreadPool, ExitCode> {
 /// `csbdem bench --scene memory`: the STREAM triad at each working set and thread count, so
 /// that the paper scene's contact table ([`crate::bench::kernel_working_set`]) can be set
 /// against where the machine's bandwidth falls.
-fn bench_memory(threads: &[usize], steps: Option<u64>) -> ExitCode {
+fn bench_memory(threads: &[usize]) -> ExitCode {
     use crate::memory_stream::{TRIAD_BYTES_PER_ELEMENT, TRIAD_WORKING_SETS_MB, passes_for, triad};
-    if steps.is_some() {
-        eprintln!("error: --steps does not apply to the memory scene (`--scene memory`)");
-        return ExitCode::from(2);
-    }
     for &n in threads {
         let pool = match bench_pool(n) {
             Ok(p) => p,

@@ -49,7 +49,102 @@ fn bench_scales_outside_the_paper_scales_are_refused() {
     assert!(odd.stdout.is_empty(), "nothing timed");
     let peer = bench(&["--scene", "peer", "--scales", "1.0"]);
     assert_eq!(peer.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&peer.stderr).contains("paper scene only"));
+    assert!(
+        String::from_utf8_lossy(&peer.stderr).contains(
+            "--scales does not apply to the peer scene (`--scene peer`); it applies to: paper"
+        ),
+        "{}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+}
+
+/// A flag the chosen scene would ignore is refused before any work, naming the scenes that
+/// read it, so that no figure is printed for a knob that was not turned.
+#[test]
+fn bench_flags_a_scene_ignores_are_refused() {
+    for (args, flag, scenes) in [
+        (
+            &["--scene", "memory", "--warmup", "5"][..],
+            "--warmup",
+            "core, peer",
+        ),
+        (&["--scene", "memory", "--out", "x"][..], "--out", "peer"),
+        (
+            &["--scene", "paper", "--warmup", "5"][..],
+            "--warmup",
+            "core, peer",
+        ),
+        (&["--scene", "paper", "--out", "x"][..], "--out", "peer"),
+        (&["--scene", "core", "--skin", "1e-5"][..], "--skin", "peer"),
+        (&["--scene", "core", "--out", "x"][..], "--out", "peer"),
+    ] {
+        let run = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+            .arg("bench")
+            .args(args)
+            .output()
+            .expect("csbdem runs");
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("{flag} does not apply to the {} scene", args[1]))
+                && err.contains(&format!("it applies to: {scenes}")),
+            "{args:?}: {err}"
+        );
+        assert!(run.stdout.is_empty(), "{args:?}: nothing timed");
+    }
+    let unknown = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .args(["bench", "--scene", "pear", "--out", "x"])
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(unknown.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&unknown.stderr)
+            .contains("unknown scene `pear`; scenes: core, peer, paper, memory")
+    );
+}
+
+/// A reader that stops early (`csbdem bench | head -1`) ends the bench quietly, with the
+/// shell's status for a pipe's writer stopped by SIGPIPE, not with a panic and its backtrace.
+#[test]
+fn a_reader_that_leaves_early_ends_the_bench_quietly() {
+    use std::io::BufRead;
+    // three rounds of the triad: seconds of work left after the first line
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .args([
+            "bench",
+            "--scene",
+            "memory",
+            "--threads",
+            "1",
+            "--threads",
+            "1",
+        ])
+        .args(["--threads", "1"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("csbdem runs");
+    let stdout = child.stdout.take().expect("piped stdout");
+    let mut first = String::new();
+    std::io::BufReader::new(stdout)
+        .read_line(&mut first)
+        .expect("first line");
+    assert!(
+        first.starts_with("csbdem_memory_t1_triad_1mb_gb_per_s="),
+        "{first}"
+    );
+    // the reader is dropped here: the pipe's read end is closed
+    let out = child.wait_with_output().expect("csbdem ends");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(i32::from(csbdem::cli::BROKEN_PIPE_EXIT)),
+        "{err}"
+    );
+    assert!(
+        !err.contains("panicked") && !err.contains("backtrace"),
+        "{err}"
+    );
 }
 
 /// The memory scene prints the triad at every working set and thread count, each a finite
@@ -84,6 +179,9 @@ fn memory_bench_prints_the_triad_at_each_working_set() {
         .output()
         .expect("csbdem runs");
     assert_eq!(steps.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&steps.stderr).contains("memory scene"));
+    assert!(
+        String::from_utf8_lossy(&steps.stderr)
+            .contains("--steps does not apply to the memory scene (`--scene memory`)")
+    );
     assert!(steps.stdout.is_empty(), "nothing timed");
 }
