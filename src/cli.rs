@@ -163,6 +163,11 @@ pub enum Command {
         /// Folder for the peer scene's force history (default: out/bench).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Runs of the peer scene at each thread count, in rounds over the thread counts
+        /// (default: 1): the fastest run's figures are printed, so that a busy spell on a
+        /// shared machine does not set the speed-up; every run must end in the same state.
+        #[arg(long)]
+        repeats: Option<u64>,
         /// Neighbour skin of the peer scene, m (default: LAMMPS's 3.3e-5 of `in.bench`);
         /// a speed knob only: every skin gives the same checksum.
         #[arg(long)]
@@ -273,6 +278,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             steps,
             warmup,
             out,
+            repeats,
             skin,
             scales,
         } => {
@@ -280,6 +286,7 @@ fn dispatch(cli: Cli) -> ExitCode {
                 steps,
                 warmup,
                 out,
+                repeats,
                 skin,
                 scales,
             };
@@ -413,6 +420,7 @@ struct BenchOptions {
     steps: Option<u64>,
     warmup: Option<u64>,
     out: Option<PathBuf>,
+    repeats: Option<u64>,
     skin: Option<f64>,
     scales: Vec<f64>,
 }
@@ -423,8 +431,9 @@ const BENCH_SCENES: [&str; 4] = ["core", "peer", "paper", "memory"];
 impl BenchOptions {
     /// Each given flag with the scenes that read it: a flag given to a scene that would
     /// ignore it is refused, so that no figure is printed for a knob it did not turn.
-    fn given(&self) -> [(&'static str, bool, &'static [&'static str]); 5] {
+    fn given(&self) -> [(&'static str, bool, &'static [&'static str]); 6] {
         [
+            ("--repeats", self.repeats.is_some(), &["peer"]),
             ("--steps", self.steps.is_some(), &["core", "peer", "paper"]),
             ("--warmup", self.warmup.is_some(), &["core", "peer"]),
             ("--out", self.out.is_some(), &["peer"]),
@@ -463,6 +472,11 @@ fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join("bench"));
     let skin = options.skin;
+    let repeats = options.repeats.unwrap_or(1);
+    if repeats == 0 {
+        eprintln!("error: --repeats must be at least 1");
+        return ExitCode::from(2);
+    }
     let mut scales = Vec::new();
     for &x in &options.scales {
         match PAPER_SCALES.iter().find(|(s, _)| *s == x) {
@@ -491,7 +505,13 @@ fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
         "core" => {}
         "peer" => {
             let skin = skin.unwrap_or(crate::bench::PEER_SKIN);
-            return bench_peer(root, &threads, steps.unwrap_or(3000), warmup, &out, skin);
+            let run = PeerBench {
+                steps: steps.unwrap_or(3000),
+                warmup,
+                skin,
+                repeats,
+            };
+            return bench_peer(root, &threads, &run, &out);
         }
         "paper" => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
         "memory" => return bench_memory(&threads),
@@ -595,46 +615,105 @@ fn bench_paper(
     ExitCode::SUCCESS
 }
 
-/// `csbdem bench --scene peer`: the LAMMPS peer scene at each thread count.
+/// How the peer scene is timed.
+struct PeerBench {
+    steps: u64,
+    warmup: u64,
+    skin: f64,
+    repeats: u64,
+}
+
+/// `csbdem bench --scene peer`: the LAMMPS peer scene at each thread count, `repeats` times in
+/// rounds over the thread counts, then the fastest run of each, and the speed-up over one
+/// thread.
 fn bench_peer(
     root: &std::path::Path,
     threads: &[usize],
-    steps: u64,
-    warmup: u64,
+    bench: &PeerBench,
     out: &std::path::Path,
-    skin: f64,
 ) -> ExitCode {
-    use crate::bench;
+    type Timed = (
+        crate::bench::PeerRun,
+        (usize, Vec<(&'static str, f64)>, f64),
+    );
+    let PeerBench {
+        steps,
+        warmup,
+        skin,
+        repeats,
+    } = *bench;
+    let mut pools = Vec::new();
     for &n in threads {
-        let pool = match bench_pool(n) {
-            Ok(p) => p,
+        match bench_pool(n) {
+            Ok(p) => pools.push(p),
             Err(code) => return code,
-        };
-        let result = pool.install(|| {
-            let mut sim = bench::peer_scene_with_skin(root, skin)?;
-            let run = bench::run_peer(&mut sim, warmup, steps)?;
-            Ok::<_, String>((run, bench::system_breakdown(&mut sim)))
-        });
-        let (run, (pairs, systems, core)) = match result {
-            Ok(r) => r,
-            Err(e) => {
-                eprintln!("error: {e}");
+        }
+    }
+    let mut fastest: Vec<Option<Timed>> = threads.iter().map(|_| None).collect();
+    let mut first_checksum = None;
+    for round in 1..=repeats {
+        for ((&n, pool), best) in threads.iter().zip(&pools).zip(&mut fastest) {
+            let result = pool.install(|| {
+                let mut sim = crate::bench::peer_scene_with_skin(root, skin)?;
+                let run = crate::bench::run_peer(&mut sim, warmup, steps)?;
+                Ok::<_, String>((run, crate::bench::system_breakdown(&mut sim)))
+            });
+            let timed = match result {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
+            let checksum = timed.0.checksum;
+            if *first_checksum.get_or_insert(checksum) != checksum {
+                eprintln!(
+                    "error: run {round} at {n} threads ended in another state (checksum \
+                     {checksum:016x} against {:016x}): the step is not deterministic",
+                    first_checksum.unwrap_or(checksum)
+                );
                 return ExitCode::FAILURE;
             }
+            let faster = best
+                .as_ref()
+                .is_none_or(|(b, _)| timed.0.seconds < b.seconds);
+            if faster {
+                *best = Some(timed);
+            }
+        }
+    }
+    let t1 = threads
+        .iter()
+        .zip(&fastest)
+        .find(|(n, _)| **n == 1)
+        .and_then(|(_, t)| t.as_ref())
+        .map(|(run, _)| run.ns_per_particle_step());
+    for (&n, best) in threads.iter().zip(fastest) {
+        let Some((run, (pairs, systems, core))) = best else {
+            continue;
         };
         let p = format!("csbdem_peer_t{n}");
         println!("{p}_balls={}", run.balls);
         println!("{p}_skin_m={skin:e}");
         println!("{p}_steps={} (after {} warm-up steps)", run.steps, warmup);
+        println!(
+            "{p}_repeats={repeats} (runs in rounds over the thread counts; figures of the fastest)"
+        );
         println!("{p}_loop_s={:.4}", run.seconds);
         println!("{p}_contacts_avg={:.0}", run.contacts);
         println!("{p}_ns_per_particle_step={:.2}", run.ns_per_particle_step());
         println!("{p}_ns_per_contact_step={:.2}", run.ns_per_contact_step());
+        if let Some(one) = t1.filter(|_| n != 1) {
+            println!(
+                "csbdem_peer_speedup_t{n}_over_t1={:.3}",
+                one / run.ns_per_particle_step()
+            );
+        }
         println!("{p}_rebuilds={}", run.rebuilds);
         println!("{p}_listed_pairs={pairs} (at the end)");
-        bench::print_systems(&p, &systems, core);
-        bench::print_in_step(&p, &run.in_step);
-        if let Some(bytes) = bench::peak_memory_bytes() {
+        crate::bench::print_systems(&p, &systems, core);
+        crate::bench::print_in_step(&p, &run.in_step);
+        if let Some(bytes) = crate::bench::peak_memory_bytes() {
             println!(
                 "{p}_peak_memory_bytes_per_ball={:.0} (process VmHWM so far)",
                 bytes as f64 / run.balls.max(1) as f64
@@ -655,7 +734,7 @@ fn bench_peer(
             }
         }
         let path = out.join(format!("peer_t{n}_history.csv"));
-        match bench::write_peer_history(&path, &run.history) {
+        match crate::bench::write_peer_history(&path, &run.history) {
             Ok(()) => println!("{p}_history={}", path.display()),
             Err(e) => {
                 eprintln!("error: {e}");

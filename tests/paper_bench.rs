@@ -77,6 +77,11 @@ fn bench_flags_a_scene_ignores_are_refused() {
         (&["--scene", "paper", "--out", "x"][..], "--out", "peer"),
         (&["--scene", "core", "--skin", "1e-5"][..], "--skin", "peer"),
         (&["--scene", "core", "--out", "x"][..], "--out", "peer"),
+        (
+            &["--scene", "paper", "--repeats", "2"][..],
+            "--repeats",
+            "peer",
+        ),
     ] {
         let run = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
             .arg("bench")
@@ -101,6 +106,70 @@ fn bench_flags_a_scene_ignores_are_refused() {
         String::from_utf8_lossy(&unknown.stderr)
             .contains("unknown scene `pear`; scenes: core, peer, paper, memory")
     );
+}
+
+/// `--repeats` runs the peer scene in rounds over the thread counts and prints the fastest
+/// run of each, with the repeat count and the speed-up over one thread; every run ends in
+/// the same state, whose checksum both thread counts print.
+#[test]
+fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
+    let dir = std::env::temp_dir().join(format!("csbdem_peer_repeats_{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .args([
+            "bench",
+            "--scene",
+            "peer",
+            "--threads",
+            "1",
+            "--threads",
+            "2",
+        ])
+        .args(["--steps", "20", "--warmup", "5", "--repeats", "2", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("csbdem runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let value = |key: &str| -> String {
+        text.lines()
+            .find_map(|l| l.strip_prefix(&format!("{key}=")))
+            .and_then(|v| v.split_whitespace().next())
+            .unwrap_or_else(|| panic!("no {key} in {text}"))
+            .to_string()
+    };
+    for n in [1, 2] {
+        assert_eq!(value(&format!("csbdem_peer_t{n}_repeats")), "2");
+        assert_eq!(value(&format!("csbdem_peer_t{n}_steps")), "20");
+    }
+    assert_eq!(
+        value("csbdem_peer_t1_checksum"),
+        value("csbdem_peer_t2_checksum")
+    );
+    let speed_up: f64 = value("csbdem_peer_speedup_t2_over_t1")
+        .parse()
+        .expect("a figure");
+    let t1: f64 = value("csbdem_peer_t1_ns_per_particle_step")
+        .parse()
+        .expect("a figure");
+    let t2: f64 = value("csbdem_peer_t2_ns_per_particle_step")
+        .parse()
+        .expect("a figure");
+    assert!(
+        (speed_up - t1 / t2).abs() <= 2e-3 * speed_up,
+        "{speed_up} against {t1} / {t2}"
+    );
+    assert!(!text.contains("csbdem_peer_speedup_t1_over_t1"), "{text}");
+    let zero = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .args(["bench", "--scene", "peer", "--repeats", "0"])
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(zero.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--repeats must be at least 1"));
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A reader that stops early (`csbdem bench | head -1`) ends the bench quietly, with the
