@@ -315,6 +315,14 @@ pub fn run_kernel(
     let viscous = models.viscous.is_some();
     // the Hooke-history law reads velocities and keeps a history whatever the features say
     let shear = features.shear || models.has_hooke_history();
+    let linear = matches!(
+        (&models.ball_ball, &models.ball_wall),
+        (ContactModel::Linear(_), ContactModel::Linear(_))
+    );
+    if linear && !shear && !features.rotation && !viscous {
+        linear_normal_kernel(balls, walls, columns, sums);
+        return;
+    }
     match (shear, features.rotation, viscous) {
         (false, false, false) => {
             kernel::<false, false, false>(balls, walls, models, dt, columns, sums)
@@ -364,6 +372,61 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
                 )
             },
         ),
+    }
+}
+
+/// The kernel of a scene whose contacts are all linear, frictionless and without rotation or
+/// dashpots (the packing): a contact's force is its normal spring alone, so a block is its
+/// separations and one loop without a branch on whether each pair touches. Listed pairs
+/// that do not touch are a large share of a packing's rows, and which ones do is not
+/// predictable.
+fn linear_normal_kernel(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    columns: ContactColumns,
+    sums: Option<RunSums>,
+) {
+    match sums {
+        None => for_each_block(columns, |ends, stiffness, scratch, out| {
+            linear_normal_block(balls, walls, ends, stiffness, scratch, out)
+        }),
+        Some(sums) => for_each_run_adding::<false>(
+            columns,
+            sums,
+            #[inline(always)]
+            |ends, stiffness, scratch, out| {
+                linear_normal_block(balls, walls, ends, stiffness, scratch, out)
+            },
+        ),
+    }
+}
+
+/// One block of [`linear_normal_kernel`], the same bits as [`contact`] gives these rows: a
+/// gap (or a removed wall) reads zero force and stores a zero force; a touching pair reads
+/// `linear::normal_force` and stores it along the normal.
+#[inline(always)]
+fn linear_normal_block(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    ends: &[ContactEnds],
+    stiffness: &[ContactStiffness],
+    scratch: &mut BlockScratch,
+    out: BlockOutputs,
+) {
+    let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+    for (i, g) in separations.iter().enumerate() {
+        let apart = g.overlap < 0.0;
+        let fn_ = linear::normal_force(stiffness[i].kn, g.overlap);
+        out.reading[i] = ContactReading {
+            normal_force: if apart { 0.0 } else { fn_ },
+            overlap: g.overlap,
+        };
+        // `contact` sums its force from zero: `0 + x` turns a -0 component into +0
+        out.force[i].0 = if apart {
+            DVec3::ZERO
+        } else {
+            DVec3::ZERO + fn_ * g.normal
+        };
     }
 }
 
@@ -977,7 +1040,8 @@ fn hooke_ball_group<const ROTATION: bool>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::model::ViscousDamping;
+    use super::super::model::{LinearParams, ViscousDamping};
+    use super::super::stiffness::StiffnessRule;
     use super::*;
     use crate::rng::SimRng;
     use crate::systems::broadphase::{RunCut, build_adjacency_with};
@@ -1068,9 +1132,6 @@ mod tests {
         viscous: bool,
         runs: Option<&[BallRun]>,
     ) -> (Outputs, Vec<Force>, Vec<Torque>) {
-        let n = s.position.len();
-        let mut ball_force = vec![Force::default(); n];
-        let mut ball_torque = vec![Torque::default(); n];
         let law = hooke_history::HookeHistoryParams {
             kn: 1e4,
             kt: 7e3,
@@ -1090,49 +1151,10 @@ mod tests {
                 shear_ratio: 0.1,
             }),
         };
-        let balls = BallColumns {
-            position: &s.position,
-            velocity: &s.velocity,
-            angular_velocity: &s.angular_velocity,
-            radius: &s.radius,
-            mass: &s.mass,
-        };
-        let walls = [
-            None,
-            Some(WallSnapshot {
-                plane: WallPlane {
-                    point: DVec3::ZERO,
-                    normal: DVec3::Z,
-                },
-                velocity: DVec3::new(0.1, 0.0, 0.2),
-            }),
-        ];
-        let rows = s.ends.len();
-        let mut out: Outputs = (
-            vec![ContactState::default(); rows],
-            vec![ContactReading::default(); rows],
-            s.shear.clone(),
-            vec![ContactForce::default(); rows],
-            vec![ContactMoments::default(); rows],
-        );
-        // two steps, so the second reads the history the first wrote
-        for step in 0..2 {
-            let sums = runs.filter(|_| step == 1).map(|runs| RunSums {
-                runs,
-                force: &mut ball_force,
-                torque: &mut ball_torque,
-            });
-            let columns = ContactColumns {
-                ends: &s.ends,
-                stiffness: &s.stiffness,
-                state: &mut out.0,
-                reading: &mut out.1,
-                shear: &mut out.2,
-                force: &mut out.3,
-                moments: &mut out.4,
-            };
-            let dt = 1e-7;
-            let hooke = (&law, &wall_law);
+        let (balls, walls) = bodies(s);
+        let dt = 1e-7;
+        let hooke = (&law, &wall_law);
+        two_steps(s, runs, |columns, sums| {
             match (general, rotation, viscous) {
                 (false, false, _) => {
                     hooke_kernel::<false>(&balls, &walls, hooke, dt, columns, sums)
@@ -1151,8 +1173,119 @@ mod tests {
                     kernel::<true, true, true>(&balls, &walls, &models, dt, columns, sums)
                 }
             }
+        })
+    }
+
+    /// The scene's balls, and its walls: wall 0 has no snapshot (removed), wall 1 is a floor
+    /// at z = 0 moving sideways and up.
+    fn bodies(s: &Scene) -> (BallColumns<'_>, [Option<WallSnapshot>; 2]) {
+        let balls = BallColumns {
+            position: &s.position,
+            velocity: &s.velocity,
+            angular_velocity: &s.angular_velocity,
+            radius: &s.radius,
+            mass: &s.mass,
+        };
+        let floor = WallSnapshot {
+            plane: WallPlane {
+                point: DVec3::ZERO,
+                normal: DVec3::Z,
+            },
+            velocity: DVec3::new(0.1, 0.0, 0.2),
+        };
+        (balls, [None, Some(floor)])
+    }
+
+    /// Two steps of `kernel` on the scene's table from no state and the scene's shear
+    /// history, so that the second reads the history the first wrote; the second adds its
+    /// rows onto ball sums over `runs` if given. Returns the outputs and the sums.
+    fn two_steps(
+        s: &Scene,
+        runs: Option<&[BallRun]>,
+        mut kernel: impl FnMut(ContactColumns, Option<RunSums>),
+    ) -> (Outputs, Vec<Force>, Vec<Torque>) {
+        let (n, rows) = (s.position.len(), s.ends.len());
+        let mut ball_force = vec![Force::default(); n];
+        let mut ball_torque = vec![Torque::default(); n];
+        let mut out: Outputs = (
+            vec![ContactState::default(); rows],
+            vec![ContactReading::default(); rows],
+            s.shear.clone(),
+            vec![ContactForce::default(); rows],
+            vec![ContactMoments::default(); rows],
+        );
+        for step in 0..2 {
+            let sums = runs.filter(|_| step == 1).map(|runs| RunSums {
+                runs,
+                force: &mut ball_force,
+                torque: &mut ball_torque,
+            });
+            let columns = ContactColumns {
+                ends: &s.ends,
+                stiffness: &s.stiffness,
+                state: &mut out.0,
+                reading: &mut out.1,
+                shear: &mut out.2,
+                force: &mut out.3,
+                moments: &mut out.4,
+            };
+            kernel(columns, sums);
         }
         (out, ball_force, ball_torque)
+    }
+
+    /// Two steps of the scene with linear, frictionless contacts and no rotation, through
+    /// [`linear_normal_kernel`] (`fast`) or the general kernel; the second step adds its rows
+    /// onto ball sums over `runs` if given, and those sums are returned.
+    fn linear_steps(s: &Scene, fast: bool, runs: Option<&[BallRun]>) -> (Outputs, Vec<Force>) {
+        let law = LinearParams {
+            stiffness: StiffnessRule::Direct { kn: 1e4, ks: 7e3 },
+            friction: 0.0,
+        };
+        let models = ContactModels {
+            ball_ball: ContactModel::Linear(law),
+            ball_wall: ContactModel::Linear(law),
+            viscous: None,
+        };
+        let (balls, walls) = bodies(s);
+        let (out, ball_force, _) = two_steps(s, runs, |columns, sums| {
+            if fast {
+                linear_normal_kernel(&balls, &walls, columns, sums);
+            } else {
+                kernel::<false, false, false>(&balls, &walls, &models, 1e-7, columns, sums);
+            }
+        });
+        (out, ball_force)
+    }
+
+    /// The packing's kernel (linear, frictionless, no rotation) gives every output column and
+    /// every ball sum the bits of the general kernel, signs of zero included, over gaps,
+    /// touching pairs, a floor and a removed wall, with and without adding onto the balls.
+    #[test]
+    fn linear_normal_kernel_gives_the_bits_of_the_general_path() {
+        let s = scene();
+        let n = s.position.len();
+        let adj = build_adjacency_with(n, &s.ends, &[], RunCut::Length(16));
+        assert!(adj.runs_cover(n, s.ends.len()));
+        for runs in [None, Some(&adj.runs[..])] {
+            let (fast, fast_force) = linear_steps(&s, true, runs);
+            let (general, general_force) = linear_steps(&s, false, runs);
+            let touching = fast.1.iter().filter(|r| r.overlap >= 0.0).count();
+            let removed = fast
+                .1
+                .iter()
+                .filter(|r| r.overlap == f64::NEG_INFINITY)
+                .count();
+            assert!(touching > 20 && touching < fast.1.len() - 20, "{touching}");
+            assert!(removed > 0, "rows of the removed wall");
+            assert!(bits(&fast) == bits(&general), "adding {}", runs.is_some());
+            let sum_bits = |f: &[Force]| -> Vec<[u64; 3]> {
+                f.iter().map(|x| x.0.to_array().map(f64::to_bits)).collect()
+            };
+            assert_eq!(sum_bits(&fast_force), sum_bits(&general_force));
+            let loaded = fast_force.iter().filter(|x| x.0 != DVec3::ZERO).count();
+            assert_eq!(loaded > 0, runs.is_some(), "{loaded} balls loaded");
+        }
     }
 
     /// The kernel that adds its rows onto the ball sums gives each contact the outputs of the
