@@ -164,8 +164,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Runs of the peer scene at each thread count, in rounds over the thread counts
-        /// (default: 1): the fastest run's figures are printed, so that a busy spell on a
-        /// shared machine does not set the speed-up; every run must end in the same state.
+        /// (default: 1): the fastest run's figures are printed, so that a busy spell shorter
+        /// than the rounds does not set the speed-up; every run must end in the same state.
         #[arg(long)]
         repeats: Option<u64>,
         /// Neighbour skin of the peer scene, m (default: LAMMPS's 3.3e-5 of `in.bench`);
@@ -417,11 +417,17 @@ fn install_interrupt_handler() {
 
 /// The scene-specific knobs of `csbdem bench`, as given.
 struct BenchOptions {
+    /// `--steps`.
     steps: Option<u64>,
+    /// `--warmup`.
     warmup: Option<u64>,
+    /// `--out`.
     out: Option<PathBuf>,
+    /// `--repeats`.
     repeats: Option<u64>,
+    /// `--skin`.
     skin: Option<f64>,
+    /// `--scales` (empty: not given).
     scales: Vec<f64>,
 }
 
@@ -515,7 +521,10 @@ fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
         }
         "paper" => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
         "memory" => return bench_memory(&threads),
-        _ => {}
+        other => {
+            eprintln!("error: scene `{other}` has no bench");
+            return ExitCode::FAILURE;
+        }
     }
     let steps = steps.unwrap_or(1000);
     for &n in &threads {
@@ -617,9 +626,13 @@ fn bench_paper(
 
 /// How the peer scene is timed.
 struct PeerBench {
+    /// Timed steps.
     steps: u64,
+    /// Steps before the timed ones.
     warmup: u64,
+    /// Neighbour skin, m.
     skin: f64,
+    /// Runs at each thread count.
     repeats: u64,
 }
 
@@ -629,19 +642,17 @@ struct PeerBench {
 fn bench_peer(
     root: &std::path::Path,
     threads: &[usize],
-    bench: &PeerBench,
+    plan: &PeerBench,
     out: &std::path::Path,
 ) -> ExitCode {
-    type Timed = (
-        crate::bench::PeerRun,
-        (usize, Vec<(&'static str, f64)>, f64),
-    );
+    use crate::bench;
+    type Timed = (bench::PeerRun, (usize, Vec<(&'static str, f64)>, f64));
     let PeerBench {
         steps,
         warmup,
         skin,
         repeats,
-    } = *bench;
+    } = *plan;
     let mut pools = Vec::new();
     for &n in threads {
         match bench_pool(n) {
@@ -654,9 +665,9 @@ fn bench_peer(
     for round in 1..=repeats {
         for ((&n, pool), best) in threads.iter().zip(&pools).zip(&mut fastest) {
             let result = pool.install(|| {
-                let mut sim = crate::bench::peer_scene_with_skin(root, skin)?;
-                let run = crate::bench::run_peer(&mut sim, warmup, steps)?;
-                Ok::<_, String>((run, crate::bench::system_breakdown(&mut sim)))
+                let mut sim = bench::peer_scene_with_skin(root, skin)?;
+                let run = bench::run_peer(&mut sim, warmup, steps)?;
+                Ok::<_, String>((run, bench::system_breakdown(&mut sim)))
             });
             let timed = match result {
                 Ok(r) => r,
@@ -711,9 +722,9 @@ fn bench_peer(
         }
         println!("{p}_rebuilds={}", run.rebuilds);
         println!("{p}_listed_pairs={pairs} (at the end)");
-        crate::bench::print_systems(&p, &systems, core);
-        crate::bench::print_in_step(&p, &run.in_step);
-        if let Some(bytes) = crate::bench::peak_memory_bytes() {
+        bench::print_systems(&p, &systems, core);
+        bench::print_in_step(&p, &run.in_step);
+        if let Some(bytes) = bench::peak_memory_bytes() {
             println!(
                 "{p}_peak_memory_bytes_per_ball={:.0} (process VmHWM so far)",
                 bytes as f64 / run.balls.max(1) as f64
@@ -734,7 +745,7 @@ fn bench_peer(
             }
         }
         let path = out.join(format!("peer_t{n}_history.csv"));
-        match crate::bench::write_peer_history(&path, &run.history) {
+        match bench::write_peer_history(&path, &run.history) {
             Ok(()) => println!("{p}_history={}", path.display()),
             Err(e) => {
                 eprintln!("error: {e}");

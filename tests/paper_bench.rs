@@ -159,7 +159,8 @@ fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
         .parse()
         .expect("a figure");
     assert!(
-        (speed_up - t1 / t2).abs() <= 2e-3 * speed_up,
+        // both printed to a few digits: the ratio of the rounded figures within their rounding
+        (speed_up - t1 / t2).abs() <= 2e-3 * speed_up + 1e-3,
         "{speed_up} against {t1} / {t2}"
     );
     assert!(!text.contains("csbdem_peer_speedup_t1_over_t1"), "{text}");

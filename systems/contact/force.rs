@@ -377,9 +377,9 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 
 /// The kernel of a scene whose contacts are all linear, frictionless and without rotation or
 /// dashpots (the packing): a contact's force is its normal spring alone, so a block is its
-/// separations and one loop without a branch on whether each pair touches. Listed pairs
-/// that do not touch are a large share of a packing's rows, and which ones do is not
-/// predictable.
+/// separations and one loop that settles whether each pair touches with selects, not the
+/// general kernel's early return. Listed pairs that do not touch are a large share of a
+/// packing's rows, and which ones do is not predictable.
 fn linear_normal_kernel(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
@@ -1288,6 +1288,97 @@ mod tests {
         }
     }
 
+    /// `run_kernel` sends linear contacts to [`linear_normal_kernel`] only when nothing but
+    /// the normal spring is asked for: with rotation, dashpots, shear work or another law in
+    /// either group it gives the bits of the general kernel compiled for those features
+    /// (which store moments, dashpots or shear that the linear kernel does not).
+    #[test]
+    fn run_kernel_sends_only_the_bare_linear_case_to_the_linear_kernel() {
+        let s = scene();
+        let (balls, walls) = bodies(&s);
+        let linear = ContactModel::Linear(LinearParams {
+            stiffness: StiffnessRule::Direct { kn: 1e4, ks: 7e3 },
+            friction: 0.4,
+        });
+        let hooke = ContactModel::HookeHistory(hooke_history::HookeHistoryParams {
+            kn: 1e4,
+            kt: 7e3,
+            gamma_n: 5e4,
+            gamma_t: 2.5e4,
+            friction: 0.3,
+        });
+        let dashpots = Some(ViscousDamping {
+            normal_ratio: 0.2,
+            shear_ratio: 0.1,
+        });
+        let feature = |shear, rotation| ModelFeatures { shear, rotation };
+        let dt = 1e-7;
+        type Direct = fn(
+            &BallColumns,
+            &[Option<WallSnapshot>],
+            &ContactModels,
+            f64,
+            ContactColumns,
+            Option<RunSums>,
+        );
+        let cases: [(ContactModels, ModelFeatures, Direct); 5] = [
+            (
+                ContactModels {
+                    ball_ball: linear,
+                    ball_wall: linear,
+                    viscous: None,
+                },
+                feature(false, true),
+                kernel::<false, true, false>,
+            ),
+            (
+                ContactModels {
+                    ball_ball: linear,
+                    ball_wall: linear,
+                    viscous: dashpots,
+                },
+                feature(false, false),
+                kernel::<false, false, true>,
+            ),
+            (
+                ContactModels {
+                    ball_ball: linear,
+                    ball_wall: linear,
+                    viscous: None,
+                },
+                feature(true, false),
+                kernel::<true, false, false>,
+            ),
+            (
+                ContactModels {
+                    ball_ball: linear,
+                    ball_wall: hooke,
+                    viscous: None,
+                },
+                feature(false, false),
+                kernel::<true, false, false>,
+            ),
+            (
+                ContactModels {
+                    ball_ball: linear,
+                    ball_wall: linear,
+                    viscous: None,
+                },
+                feature(false, false),
+                kernel::<false, false, false>,
+            ),
+        ];
+        for (k, (models, features, direct)) in cases.into_iter().enumerate() {
+            let (dispatched, ..) = two_steps(&s, None, |columns, sums| {
+                run_kernel(&balls, &walls, &models, features, dt, columns, sums)
+            });
+            let (general, ..) = two_steps(&s, None, |columns, sums| {
+                direct(&balls, &walls, &models, dt, columns, sums)
+            });
+            assert!(bits(&dispatched) == bits(&general), "case {k}");
+        }
+    }
+
     /// The kernel that adds its rows onto the ball sums gives each contact the outputs of the
     /// kernel that does not, moments included, and each interior ball of a run the sums of
     /// accumulation's pass over the rows in row order, bit for bit; the runs' first balls,
@@ -1389,7 +1480,16 @@ mod tests {
     fn bits(o: &Outputs) -> Vec<u64> {
         let mut b = Vec::new();
         for i in 0..o.0.len() {
-            b.push(u64::from(o.0[i].flags));
+            let state = o.0[i];
+            b.push(u64::from(state.flags));
+            b.extend(
+                [
+                    state.plastic_overlap,
+                    state.yield_force,
+                    state.reference_overlap,
+                ]
+                .map(f64::to_bits),
+            );
             b.extend([o.1[i].normal_force, o.1[i].overlap].map(f64::to_bits));
             for v in [o.2[i].0, o.3[i].0, o.4[i].on_a, o.4[i].on_b] {
                 b.extend(v.to_array().map(f64::to_bits));
