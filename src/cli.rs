@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::runner::{self, RunOptions};
 use crate::scenario;
@@ -143,12 +143,9 @@ pub enum Command {
     },
     /// Time fixed scenes and print `key=value` figures.
     Bench {
-        /// Scene: `core` (33,000-ball packing, linear contacts; frictionless and with friction),
-        /// `peer` (the LAMMPS peer scene of `../shared/bench`, Hooke law with history),
-        /// `memory` (the machine's streaming bandwidth by working set) or
-        /// `paper` (the CSB uniaxial loading at ball scales 3.0, 1.5 and 1.0).
-        #[arg(long, default_value = "core")]
-        scene: String,
+        /// Scene to time.
+        #[arg(long, value_enum, default_value_t = BenchScene::Core)]
+        scene: BenchScene,
         /// Thread counts to time (default: 1 and 2).
         #[arg(long)]
         threads: Vec<usize>,
@@ -290,7 +287,7 @@ fn dispatch(cli: Cli) -> ExitCode {
                 skin,
                 scales,
             };
-            bench(&scene, &threads, &options)
+            bench(scene, &threads, &options)
         }
         Command::Calibrate {
             scenario,
@@ -431,20 +428,43 @@ struct BenchOptions {
     scales: Vec<f64>,
 }
 
-/// The bench's scenes.
-const BENCH_SCENES: [&str; 4] = ["core", "peer", "paper", "memory"];
+/// The scenes of `csbdem bench`; clap refuses any other name, listing these.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BenchScene {
+    /// The 33,000-ball packing with linear contacts, frictionless and with friction.
+    Core,
+    /// The LAMMPS peer scene of `../shared/bench`: the Hooke law with history.
+    Peer,
+    /// The CSB uniaxial loading at ball scales 3.0, 1.5 and 1.0.
+    Paper,
+    /// The machine's streaming bandwidth by working set.
+    Memory,
+}
+
+impl BenchScene {
+    /// The name `--scene` takes.
+    fn name(self) -> &'static str {
+        match self {
+            Self::Core => "core",
+            Self::Peer => "peer",
+            Self::Paper => "paper",
+            Self::Memory => "memory",
+        }
+    }
+}
 
 impl BenchOptions {
     /// Each given flag with the scenes that read it: a flag given to a scene that would
     /// ignore it is refused, so that no figure is printed for a knob it did not turn.
-    fn given(&self) -> [(&'static str, bool, &'static [&'static str]); 6] {
+    fn given(&self) -> [(&'static str, bool, &'static [BenchScene]); 6] {
+        use BenchScene::*;
         [
-            ("--repeats", self.repeats.is_some(), &["peer"]),
-            ("--steps", self.steps.is_some(), &["core", "peer", "paper"]),
-            ("--warmup", self.warmup.is_some(), &["core", "peer"]),
-            ("--out", self.out.is_some(), &["peer"]),
-            ("--skin", self.skin.is_some(), &["peer"]),
-            ("--scales", !self.scales.is_empty(), &["paper"]),
+            ("--repeats", self.repeats.is_some(), &[Peer]),
+            ("--steps", self.steps.is_some(), &[Core, Peer, Paper]),
+            ("--warmup", self.warmup.is_some(), &[Core, Peer]),
+            ("--out", self.out.is_some(), &[Peer]),
+            ("--skin", self.skin.is_some(), &[Peer]),
+            ("--scales", !self.scales.is_empty(), &[Paper]),
         ]
     }
 }
@@ -452,21 +472,16 @@ impl BenchOptions {
 /// The paper scene's ball scales and their labels in the printed keys.
 const PAPER_SCALES: [(f64, &str); 3] = [(3.0, "s30"), (1.5, "s15"), (1.0, "s10")];
 
-fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
+fn bench(scene: BenchScene, threads: &[usize], options: &BenchOptions) -> ExitCode {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    if !BENCH_SCENES.contains(&scene) {
-        eprintln!(
-            "error: unknown scene `{scene}`; scenes: {}",
-            BENCH_SCENES.join(", ")
-        );
-        return ExitCode::from(2);
-    }
     for (flag, given, scenes) in options.given() {
         if given && !scenes.contains(&scene) {
+            let names: Vec<&str> = scenes.iter().map(|s| s.name()).collect();
+            let scene = scene.name();
             eprintln!(
                 "error: {flag} does not apply to the {scene} scene (`--scene {scene}`); it \
                  applies to: {}",
-                scenes.join(", ")
+                names.join(", ")
             );
             return ExitCode::from(2);
         }
@@ -508,8 +523,8 @@ fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
         return ExitCode::from(2);
     }
     match scene {
-        "core" => {}
-        "peer" => {
+        BenchScene::Core => {}
+        BenchScene::Peer => {
             let skin = skin.unwrap_or(crate::bench::PEER_SKIN);
             let run = PeerBench {
                 steps: steps.unwrap_or(3000),
@@ -519,12 +534,8 @@ fn bench(scene: &str, threads: &[usize], options: &BenchOptions) -> ExitCode {
             };
             return bench_peer(root, &threads, &run, &out);
         }
-        "paper" => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
-        "memory" => return bench_memory(&threads),
-        other => {
-            eprintln!("error: scene `{other}` has no bench");
-            return ExitCode::FAILURE;
-        }
+        BenchScene::Paper => return bench_paper(root, &threads, steps.unwrap_or(500), &scales),
+        BenchScene::Memory => return bench_memory(&threads),
     }
     let steps = steps.unwrap_or(1000);
     for &n in &threads {

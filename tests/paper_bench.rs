@@ -2,6 +2,16 @@
 //! state at every repeat and thread count (the bench keeps the fastest run's figures).
 
 use std::path::Path;
+use std::process::{Command, Output};
+
+/// `csbdem bench` with `args`, run to its end.
+fn bench(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_csbdem"))
+        .arg("bench")
+        .args(args)
+        .output()
+        .expect("csbdem runs")
+}
 
 #[test]
 fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
@@ -32,13 +42,6 @@ fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
 /// named with the allowed ones, before any work starts.
 #[test]
 fn bench_scales_outside_the_paper_scales_are_refused() {
-    let bench = |args: &[&str]| {
-        std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-            .arg("bench")
-            .args(args)
-            .output()
-            .expect("csbdem runs")
-    };
     let odd = bench(&["--scene", "paper", "--scales", "3.0,2.0"]);
     assert_eq!(odd.status.code(), Some(2));
     let err = String::from_utf8_lossy(&odd.stderr);
@@ -83,11 +86,7 @@ fn bench_flags_a_scene_ignores_are_refused() {
             "peer",
         ),
     ] {
-        let run = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-            .arg("bench")
-            .args(args)
-            .output()
-            .expect("csbdem runs");
+        let run = bench(args);
         let err = String::from_utf8_lossy(&run.stderr);
         assert_eq!(run.status.code(), Some(2), "{args:?}: {err}");
         assert!(
@@ -97,14 +96,13 @@ fn bench_flags_a_scene_ignores_are_refused() {
         );
         assert!(run.stdout.is_empty(), "{args:?}: nothing timed");
     }
-    let unknown = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-        .args(["bench", "--scene", "pear", "--out", "x"])
-        .output()
-        .expect("csbdem runs");
+    let unknown = bench(&["--scene", "pear", "--out", "x"]);
     assert_eq!(unknown.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&unknown.stderr);
     assert!(
-        String::from_utf8_lossy(&unknown.stderr)
-            .contains("unknown scene `pear`; scenes: core, peer, paper, memory")
+        err.contains("invalid value 'pear'")
+            && err.contains("[possible values: core, peer, paper, memory]"),
+        "{err}"
     );
 }
 
@@ -114,20 +112,23 @@ fn bench_flags_a_scene_ignores_are_refused() {
 #[test]
 fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
     let dir = std::env::temp_dir().join(format!("csbdem_peer_repeats_{}", std::process::id()));
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-        .args([
-            "bench",
-            "--scene",
-            "peer",
-            "--threads",
-            "1",
-            "--threads",
-            "2",
-        ])
-        .args(["--steps", "20", "--warmup", "5", "--repeats", "2", "--out"])
-        .arg(&dir)
-        .output()
-        .expect("csbdem runs");
+    let dir_arg = dir.to_string_lossy();
+    let out = bench(&[
+        "--scene",
+        "peer",
+        "--threads",
+        "1",
+        "--threads",
+        "2",
+        "--steps",
+        "20",
+        "--warmup",
+        "5",
+        "--repeats",
+        "2",
+        "--out",
+        &dir_arg,
+    ]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -164,10 +165,7 @@ fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
         "{speed_up} against {t1} / {t2}"
     );
     assert!(!text.contains("csbdem_peer_speedup_t1_over_t1"), "{text}");
-    let zero = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-        .args(["bench", "--scene", "peer", "--repeats", "0"])
-        .output()
-        .expect("csbdem runs");
+    let zero = bench(&["--scene", "peer", "--repeats", "0"]);
     assert_eq!(zero.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--repeats must be at least 1"));
     let _ = std::fs::remove_dir_all(&dir);
@@ -179,7 +177,7 @@ fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
 fn a_reader_that_leaves_early_ends_the_bench_quietly() {
     use std::io::BufRead;
     // three rounds of the triad: seconds of work left after the first line
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_csbdem"))
         .args([
             "bench",
             "--scene",
@@ -221,10 +219,7 @@ fn a_reader_that_leaves_early_ends_the_bench_quietly() {
 /// positive figure; it has no steps to take, so `--steps` is refused.
 #[test]
 fn memory_bench_prints_the_triad_at_each_working_set() {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-        .args(["bench", "--scene", "memory", "--threads", "1"])
-        .output()
-        .expect("csbdem runs");
+    let out = bench(&["--scene", "memory", "--threads", "1"]);
     assert!(
         out.status.success(),
         "{}",
@@ -244,10 +239,7 @@ fn memory_bench_prints_the_triad_at_each_working_set() {
             .unwrap_or_else(|| panic!("no figure in {line}"));
         assert!(value.is_finite() && value > 0.0, "{line}");
     }
-    let steps = std::process::Command::new(env!("CARGO_BIN_EXE_csbdem"))
-        .args(["bench", "--scene", "memory", "--steps", "5"])
-        .output()
-        .expect("csbdem runs");
+    let steps = bench(&["--scene", "memory", "--steps", "5"]);
     assert_eq!(steps.status.code(), Some(2));
     assert!(
         String::from_utf8_lossy(&steps.stderr)
