@@ -657,7 +657,7 @@ fn bench_peer(
     out: &std::path::Path,
 ) -> ExitCode {
     use crate::bench;
-    type Timed = (bench::PeerRun, (usize, Vec<(&'static str, f64)>, f64));
+    type Breakdown = (usize, Vec<(&'static str, f64)>, f64);
     let PeerBench {
         steps,
         warmup,
@@ -671,23 +671,35 @@ fn bench_peer(
             Err(code) => return code,
         }
     }
-    let mut fastest: Vec<Option<Timed>> = threads.iter().map(|_| None).collect();
+    let mut fastest: Vec<Option<bench::PeerRun>> = threads.iter().map(|_| None).collect();
+    // each system alone on the final state, once per thread count: every run ends in the
+    // same state (checked below), so the last round's serves for the fastest
+    let mut breakdowns: Vec<Option<Breakdown>> = threads.iter().map(|_| None).collect();
     let mut first_checksum = None;
     for round in 1..=repeats {
-        for ((&n, pool), best) in threads.iter().zip(&pools).zip(&mut fastest) {
+        let runs = threads
+            .iter()
+            .zip(&pools)
+            .zip(&mut fastest)
+            .zip(&mut breakdowns);
+        for (((&n, pool), best), breakdown) in runs {
             let result = pool.install(|| {
                 let mut sim = bench::peer_scene_with_skin(root, skin)?;
                 let run = bench::run_peer(&mut sim, warmup, steps)?;
-                Ok::<_, String>((run, bench::system_breakdown(&mut sim)))
+                let systems = (round == repeats).then(|| bench::system_breakdown(&mut sim));
+                Ok::<_, String>((run, systems))
             });
-            let timed = match result {
+            let (run, systems) = match result {
                 Ok(r) => r,
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::FAILURE;
                 }
             };
-            let checksum = timed.0.checksum;
+            if systems.is_some() {
+                *breakdown = systems;
+            }
+            let checksum = run.checksum;
             if *first_checksum.get_or_insert(checksum) != checksum {
                 eprintln!(
                     "error: run {round} at {n} threads ended in another state (checksum \
@@ -696,11 +708,8 @@ fn bench_peer(
                 );
                 return ExitCode::FAILURE;
             }
-            let faster = best
-                .as_ref()
-                .is_none_or(|(b, _)| timed.0.seconds < b.seconds);
-            if faster {
-                *best = Some(timed);
+            if best.as_ref().is_none_or(|b| run.seconds < b.seconds) {
+                *best = Some(run);
             }
         }
     }
@@ -709,9 +718,9 @@ fn bench_peer(
         .zip(&fastest)
         .find(|(n, _)| **n == 1)
         .and_then(|(_, t)| t.as_ref())
-        .map(|(run, _)| run.ns_per_particle_step());
-    for (&n, best) in threads.iter().zip(fastest) {
-        let Some((run, (pairs, systems, core))) = best else {
+        .map(|run| run.ns_per_particle_step());
+    for ((&n, best), breakdown) in threads.iter().zip(fastest).zip(breakdowns) {
+        let (Some(run), Some((pairs, systems, core))) = (best, breakdown) else {
             continue;
         };
         let p = format!("csbdem_peer_t{n}");
@@ -719,7 +728,8 @@ fn bench_peer(
         println!("{p}_skin_m={skin:e}");
         println!("{p}_steps={} (after {} warm-up steps)", run.steps, warmup);
         println!(
-            "{p}_repeats={repeats} (runs in rounds over the thread counts; figures of the fastest)"
+            "{p}_repeats={repeats} (runs in rounds over the thread counts; figures of the \
+             fastest, each system alone on the last run's final state)"
         );
         println!("{p}_loop_s={:.4}", run.seconds);
         println!("{p}_contacts_avg={:.0}", run.contacts);
