@@ -397,13 +397,50 @@ pub const PEER_SKIN_RANGE: (f64, f64) = (0.0, 0.1 * PEER_EDGE);
 /// a contact carries no history once its bodies separate, and a listed pair with a gap adds
 /// exact zeros, so any skin gives the same bits (tested in `tests/peer_physics.rs`).
 pub fn peer_scene_with_skin(root: &Path, skin: f64) -> Result<Simulation, String> {
+    peer_scene_copies(root, skin, 1)
+}
+
+/// Allowed copies of the shipped packing along each axis (`--copies`): 3 is 891,000 balls,
+/// whose two timed steps peaked at 1.5 GB resident (docs/performance.md, "Thirteenth
+/// session").
+pub const PEER_COPIES_RANGE: (u32, u32) = (1, 3);
+
+/// The shipped packing repeated `copies` times along x, y and z: `copies^3` blocks of 33,000
+/// balls, each moved by a whole box edge, so that the same scene can be timed at 8 or 27
+/// times the balls (the linearity of a step in N, against LAMMPS on the same packing:
+/// `docs/tools/peer_packing_copies.py` writes its data file). Two blocks overlap only where
+/// the original's balls overlapped its walls: at most 1.03e-8 m, 6.4e-5 of a radius.
+pub fn peer_packing_copies(balls: &[(DVec3, f64)], copies: u32) -> Vec<(DVec3, f64)> {
+    let mut out = Vec::with_capacity(balls.len() * (copies as usize).pow(3));
+    for k in 0..copies {
+        for j in 0..copies {
+            for i in 0..copies {
+                let shift = DVec3::new(i as f64, j as f64, k as f64) * PEER_EDGE;
+                out.extend(balls.iter().map(|&(p, r)| (p + shift, r)));
+            }
+        }
+    }
+    out
+}
+
+/// [`peer_scene_with_skin`] on [`peer_packing_copies`], in a box of edge `copies` x 10 mm
+/// (the walls, the top wall's speed and the law as in the peer scene). One copy is the peer
+/// scene itself, to the bit.
+pub fn peer_scene_copies(root: &Path, skin: f64, copies: u32) -> Result<Simulation, String> {
     let (lo, hi) = PEER_SKIN_RANGE;
     if !(skin > lo && skin < hi) {
         return Err(format!(
             "--skin: {skin} m is outside the allowed range ({lo} m, {hi} m), both excluded"
         ));
     }
-    let balls = packing_in_spatial_order(&root.join(PEER_PACKING))?;
+    let (fewest, most) = PEER_COPIES_RANGE;
+    if !(fewest..=most).contains(&copies) {
+        return Err(format!(
+            "--copies: {copies} is outside the allowed range {fewest} to {most}"
+        ));
+    }
+    let packing = crate::sample::read_xyzr(&root.join(PEER_PACKING)).map_err(|e| e.to_string())?;
+    let balls = spatial_order(peer_packing_copies(&packing, copies));
     let model = ContactModel::HookeHistory(peer_params());
     let models = ContactModels {
         ball_ball: model,
@@ -427,7 +464,7 @@ pub fn peer_scene_with_skin(root: &Path, skin: f64) -> Result<Simulation, String
         rotation: true,
         measure_every: 1_000_000,
     });
-    spawn_packing(&mut sim, &balls, PEER_EDGE);
+    spawn_packing(&mut sim, &balls, copies as f64 * PEER_EDGE);
     let top = sim
         .wall_by_name("z+")
         .ok_or_else(|| "the box has no `z+` wall".to_string())?;

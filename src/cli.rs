@@ -169,6 +169,11 @@ pub enum Command {
         /// a speed knob only: every skin gives the same checksum.
         #[arg(long)]
         skin: Option<f64>,
+        /// Copies of the peer scene's packing along each axis (default: 1, the shipped
+        /// scene; up to 3), in a box of edge copies x 10 mm: the same scene at 8 or 27 times
+        /// the balls, for the step's cost against N.
+        #[arg(long)]
+        copies: Option<u32>,
         /// Ball scales of the paper scene (default: 3.0, 1.5 and 1.0), so that one scale can
         /// be timed alone; the ratio of scale 1.0 to 3.0 is printed when both are timed.
         #[arg(long, value_delimiter = ',')]
@@ -277,6 +282,7 @@ fn dispatch(cli: Cli) -> ExitCode {
             out,
             repeats,
             skin,
+            copies,
             scales,
         } => {
             let options = BenchOptions {
@@ -285,6 +291,7 @@ fn dispatch(cli: Cli) -> ExitCode {
                 out,
                 repeats,
                 skin,
+                copies,
                 scales,
             };
             bench(scene, &threads, &options)
@@ -424,6 +431,8 @@ struct BenchOptions {
     repeats: Option<u64>,
     /// `--skin`.
     skin: Option<f64>,
+    /// `--copies`.
+    copies: Option<u32>,
     /// `--scales` (empty: not given).
     scales: Vec<f64>,
 }
@@ -456,7 +465,7 @@ impl BenchScene {
 impl BenchOptions {
     /// Each given flag with the scenes that read it: a flag given to a scene that would
     /// ignore it is refused, so that no figure is printed for a knob it did not turn.
-    fn given(&self) -> [(&'static str, bool, &'static [BenchScene]); 6] {
+    fn given(&self) -> [(&'static str, bool, &'static [BenchScene]); 7] {
         use BenchScene::*;
         [
             ("--repeats", self.repeats.is_some(), &[Peer]),
@@ -464,6 +473,7 @@ impl BenchOptions {
             ("--warmup", self.warmup.is_some(), &[Core, Peer]),
             ("--out", self.out.is_some(), &[Peer]),
             ("--skin", self.skin.is_some(), &[Peer]),
+            ("--copies", self.copies.is_some(), &[Peer]),
             ("--scales", !self.scales.is_empty(), &[Paper]),
         ]
     }
@@ -496,6 +506,11 @@ fn bench(scene: BenchScene, threads: &[usize], options: &BenchOptions) -> ExitCo
     let repeats = options.repeats.unwrap_or(1);
     if repeats == 0 {
         eprintln!("error: --repeats must be at least 1");
+        return ExitCode::from(2);
+    }
+    let (fewest, most) = crate::bench::PEER_COPIES_RANGE;
+    if let Some(copies) = options.copies.filter(|c| !(fewest..=most).contains(c)) {
+        eprintln!("error: --copies: {copies} is outside the allowed range {fewest} to {most}");
         return ExitCode::from(2);
     }
     let mut scales = Vec::new();
@@ -531,6 +546,7 @@ fn bench(scene: BenchScene, threads: &[usize], options: &BenchOptions) -> ExitCo
                 warmup,
                 skin,
                 repeats,
+                copies: options.copies.unwrap_or(1),
             };
             return bench_peer(root, &threads, &run, &out);
         }
@@ -645,6 +661,8 @@ struct PeerBench {
     skin: f64,
     /// Runs at each thread count.
     repeats: u64,
+    /// Copies of the packing along each axis.
+    copies: u32,
 }
 
 /// `csbdem bench --scene peer`: the LAMMPS peer scene at each thread count, `repeats` times in
@@ -663,6 +681,7 @@ fn bench_peer(
         warmup,
         skin,
         repeats,
+        copies,
     } = *plan;
     let mut pools = Vec::new();
     for &n in threads {
@@ -684,7 +703,7 @@ fn bench_peer(
             .zip(&mut breakdowns);
         for (((&n, pool), best), breakdown) in runs {
             let result = pool.install(|| {
-                let mut sim = bench::peer_scene_with_skin(root, skin)?;
+                let mut sim = bench::peer_scene_copies(root, skin, copies)?;
                 let run = bench::run_peer(&mut sim, warmup, steps)?;
                 let systems = (round == repeats).then(|| bench::system_breakdown(&mut sim));
                 Ok::<_, String>((run, systems))
@@ -725,6 +744,11 @@ fn bench_peer(
         };
         let p = format!("csbdem_peer_t{n}");
         println!("{p}_balls={}", run.balls);
+        println!(
+            "{p}_copies={copies} (the shipped packing {copies} times along each axis, box edge \
+             {} m)",
+            copies as f64 * bench::PEER_EDGE
+        );
         println!("{p}_skin_m={skin:e}");
         println!("{p}_steps={} (after {} warm-up steps)", run.steps, warmup);
         println!(

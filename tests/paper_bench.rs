@@ -13,6 +13,24 @@ fn bench(args: &[&str]) -> Output {
         .expect("csbdem runs")
 }
 
+/// `csbdem bench --scene peer` with `args` and a fresh `--out` folder (named by `tag`,
+/// removed after): its standard output, once it has succeeded.
+fn peer_bench(tag: &str, args: &[&str]) -> String {
+    let dir = std::env::temp_dir().join(format!("csbdem_{tag}_{}", std::process::id()));
+    let dir_arg = dir.to_string_lossy();
+    let mut all = vec!["--scene", "peer"];
+    all.extend_from_slice(args);
+    all.extend_from_slice(&["--out", &dir_arg]);
+    let out = bench(&all);
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
 #[test]
 fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -85,6 +103,11 @@ fn bench_flags_a_scene_ignores_are_refused() {
             "--repeats",
             "peer",
         ),
+        (
+            &["--scene", "core", "--copies", "2"][..],
+            "--copies",
+            "peer",
+        ),
     ] {
         let run = bench(args);
         let err = String::from_utf8_lossy(&run.stderr);
@@ -111,29 +134,20 @@ fn bench_flags_a_scene_ignores_are_refused() {
 /// the same state, whose checksum both thread counts print.
 #[test]
 fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
-    let dir = std::env::temp_dir().join(format!("csbdem_peer_repeats_{}", std::process::id()));
-    let dir_arg = dir.to_string_lossy();
-    let out = bench(&[
-        "--scene",
-        "peer",
-        "--threads",
-        "1",
-        "--threads",
-        "2",
-        "--steps",
-        "20",
-        "--warmup",
-        "5",
-        "--repeats",
-        "2",
-        "--out",
-        &dir_arg,
-    ]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let text = peer_bench(
+        "peer_repeats",
+        &[
+            "--threads",
+            "1",
+            "--threads",
+            "2",
+            "--steps",
+            "20",
+            "--warmup",
+            "5",
+            "--repeats",
+            "2",
+        ],
     );
     let value = |key: &str| -> String {
         text.lines()
@@ -168,7 +182,44 @@ fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
     let zero = bench(&["--scene", "peer", "--repeats", "0"]);
     assert_eq!(zero.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--repeats must be at least 1"));
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--copies 2` times the peer scene on eight copies of its packing in a box twice as wide,
+/// and says so; a count outside 1 to 3 is refused before any work, naming the range.
+#[test]
+fn peer_bench_copies_time_the_repeated_packing() {
+    let text = peer_bench(
+        "peer_copies",
+        &[
+            "--copies",
+            "2",
+            "--threads",
+            "1",
+            "--steps",
+            "2",
+            "--warmup",
+            "1",
+        ],
+    );
+    assert!(text.contains("csbdem_peer_t1_balls=264000\n"), "{text}");
+    assert!(
+        text.contains(
+            "csbdem_peer_t1_copies=2 (the shipped packing 2 times along each axis, box edge 0.02 m)"
+        ),
+        "{text}"
+    );
+    for bad in ["0", "4"] {
+        let run = bench(&["--scene", "peer", "--copies", bad]);
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{bad}: {err}");
+        assert!(
+            err.contains(&format!(
+                "--copies: {bad} is outside the allowed range 1 to 3"
+            )),
+            "{err}"
+        );
+        assert!(run.stdout.is_empty(), "nothing timed");
+    }
 }
 
 /// A reader that stops early (`csbdem bench | head -1`) ends the bench quietly, with the

@@ -105,6 +105,51 @@ fn peer_scene_keeps_its_bits_at_any_skin() {
     }
 }
 
+/// `--copies`: each block of the repeated packing is the original moved by whole box edges,
+/// blocks in x, then y, then z; one copy is the scene itself, and a count out of range is
+/// refused with the range.
+#[test]
+fn repeated_packing_moves_each_copy_by_whole_box_edges() {
+    use glam::DVec3;
+    let balls = [
+        (DVec3::new(1e-3, 2e-3, 3e-3), 1e-4),
+        (DVec3::new(9e-3, 5e-3, 1e-3), 2e-4),
+    ];
+    assert_eq!(bench::peer_packing_copies(&balls, 1), balls.to_vec());
+    let copies = bench::peer_packing_copies(&balls, 2);
+    assert_eq!(copies.len(), 16);
+    for (block, pair) in copies.chunks(2).enumerate() {
+        let shift = DVec3::new(
+            (block % 2) as f64,
+            (block / 2 % 2) as f64,
+            (block / 4) as f64,
+        ) * bench::PEER_EDGE;
+        for (copy, original) in pair.iter().zip(&balls) {
+            assert_eq!(copy.0, original.0 + shift, "block {block}");
+            assert_eq!(copy.1, original.1);
+        }
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut sim = bench::peer_scene_copies(root, bench::PEER_SKIN, 2).expect("two copies");
+    assert_eq!(sim.ball_count(), 8 * 33_000);
+    for (name, point) in [
+        ("x+", DVec3::new(0.02, 0.0, 0.0)),
+        ("y+", DVec3::new(0.0, 0.02, 0.0)),
+        ("z+", DVec3::new(0.0, 0.0, 0.02)),
+        ("x-", DVec3::ZERO),
+    ] {
+        let wall = sim.wall_by_name(name).expect("a box wall");
+        let plane = sim.world.get::<csbdem::components::WallPlane>(wall);
+        assert_eq!(plane.map(|p| p.point), Some(point), "{name}");
+    }
+    for bad in [0, 4] {
+        let err = bench::peer_scene_copies(root, bench::PEER_SKIN, bad)
+            .err()
+            .expect("refused");
+        assert!(err.contains("--copies") && err.contains("1 to 3"), "{err}");
+    }
+}
+
 /// The bench's per-system breakdown (`csbdem bench --scene peer` prints it after each run)
 /// names the hot systems in order, gives each a finite positive figure per listed pair, and
 /// its core figure is the sum of force, accumulation and integration.
