@@ -400,16 +400,17 @@ pub fn peer_scene_with_skin(root: &Path, skin: f64) -> Result<Simulation, String
     peer_scene_copies(root, skin, 1)
 }
 
-/// Allowed copies of the shipped packing along each axis (`--copies`): 3 is 891,000 balls,
-/// whose two timed steps peaked at 1.5 GB resident (docs/performance.md, "Thirteenth
-/// session").
+/// Allowed copies of the shipped packing along each axis (`--copies`): 3 is 891,000 balls.
+/// Two timed steps of it peaked at 1.5 GB resident, and a long run would take about 2.6 GB
+/// (docs/performance.md, "Thirteenth session").
 pub const PEER_COPIES_RANGE: (u32, u32) = (1, 3);
 
 /// The shipped packing repeated `copies` times along x, y and z: `copies^3` blocks of 33,000
 /// balls, each moved by a whole box edge, so that the same scene can be timed at 8 or 27
 /// times the balls (the linearity of a step in N, against LAMMPS on the same packing:
 /// `docs/tools/peer_packing_copies.py` writes its data file). Two blocks overlap only where
-/// the original's balls overlapped its walls: at most 1.03e-8 m, 6.4e-5 of a radius.
+/// the original's balls overlapped its walls, by at most 1.03e-8 m each; at 2 copies, four
+/// pairs overlap, by at most 1.82e-9 m.
 pub fn peer_packing_copies(balls: &[(DVec3, f64)], copies: u32) -> Vec<(DVec3, f64)> {
     let mut out = Vec::with_capacity(balls.len() * (copies as usize).pow(3));
     for k in 0..copies {

@@ -789,7 +789,13 @@ fn bench_peer(
                 println!("csbdem_peer_fz_top={:.9}", last.fz_on_wall);
             }
         }
-        let path = out.join(format!("peer_t{n}_history.csv"));
+        // another size keeps its own file: a run of copies does not overwrite the scene's
+        let size = if copies == 1 {
+            String::new()
+        } else {
+            format!("_x{copies}")
+        };
+        let path = out.join(format!("peer{size}_t{n}_history.csv"));
         match bench::write_peer_history(&path, &run.history) {
             Ok(()) => println!("{p}_history={}", path.display()),
             Err(e) => {

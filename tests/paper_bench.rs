@@ -203,6 +203,10 @@ fn peer_bench_copies_time_the_repeated_packing() {
     );
     assert!(text.contains("csbdem_peer_t1_balls=264000\n"), "{text}");
     assert!(
+        text.contains("csbdem_peer_t1_history=") && text.contains("peer_x2_t1_history.csv\n"),
+        "{text}"
+    );
+    assert!(
         text.contains(
             "csbdem_peer_t1_copies=2 (the shipped packing 2 times along each axis, box edge 0.02 m)"
         ),

@@ -130,6 +130,13 @@ fn repeated_packing_moves_each_copy_by_whole_box_edges() {
         }
     }
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    // one copy is the peer scene's packing, in its order, to the bit
+    let packing = root.join(bench::PEER_PACKING);
+    let shipped = csbdem::sample::read_xyzr(&packing).expect("the packing");
+    assert_eq!(
+        bench::spatial_order(bench::peer_packing_copies(&shipped, 1)),
+        bench::packing_in_spatial_order(&packing).expect("the packing")
+    );
     let mut sim = bench::peer_scene_copies(root, bench::PEER_SKIN, 2).expect("two copies");
     assert_eq!(sim.ball_count(), 8 * 33_000);
     for (name, point) in [
