@@ -405,6 +405,24 @@ pub fn peer_scene_with_skin(root: &Path, skin: f64) -> Result<Simulation, String
 /// (docs/performance.md, "Thirteenth session").
 pub const PEER_COPIES_RANGE: (u32, u32) = (1, 3);
 
+/// `copies` if it is within [`PEER_COPIES_RANGE`], else the error naming the flag and the
+/// range: the CLI checks it before any work, the scene builder for any other caller.
+pub fn check_copies(copies: u32) -> Result<u32, String> {
+    let (fewest, most) = PEER_COPIES_RANGE;
+    if (fewest..=most).contains(&copies) {
+        Ok(copies)
+    } else {
+        Err(format!(
+            "--copies: {copies} is outside the allowed range {fewest} to {most}"
+        ))
+    }
+}
+
+/// Edge of the box of `copies` copies of the peer packing along each axis, m.
+pub fn peer_box_edge(copies: u32) -> f64 {
+    copies as f64 * PEER_EDGE
+}
+
 /// The shipped packing repeated `copies` times along x, y and z: `copies^3` blocks of 33,000
 /// balls, each moved by a whole box edge, so that the same scene can be timed at 8 or 27
 /// times the balls (the linearity of a step in N, against LAMMPS on the same packing:
@@ -434,12 +452,7 @@ pub fn peer_scene_copies(root: &Path, skin: f64, copies: u32) -> Result<Simulati
             "--skin: {skin} m is outside the allowed range ({lo} m, {hi} m), both excluded"
         ));
     }
-    let (fewest, most) = PEER_COPIES_RANGE;
-    if !(fewest..=most).contains(&copies) {
-        return Err(format!(
-            "--copies: {copies} is outside the allowed range {fewest} to {most}"
-        ));
-    }
+    check_copies(copies)?;
     let packing = crate::sample::read_xyzr(&root.join(PEER_PACKING)).map_err(|e| e.to_string())?;
     let balls = spatial_order(peer_packing_copies(&packing, copies));
     let model = ContactModel::HookeHistory(peer_params());
@@ -465,7 +478,7 @@ pub fn peer_scene_copies(root: &Path, skin: f64, copies: u32) -> Result<Simulati
         rotation: true,
         measure_every: 1_000_000,
     });
-    spawn_packing(&mut sim, &balls, copies as f64 * PEER_EDGE);
+    spawn_packing(&mut sim, &balls, peer_box_edge(copies));
     let top = sim
         .wall_by_name("z+")
         .ok_or_else(|| "the box has no `z+` wall".to_string())?;

@@ -508,9 +508,8 @@ fn bench(scene: BenchScene, threads: &[usize], options: &BenchOptions) -> ExitCo
         eprintln!("error: --repeats must be at least 1");
         return ExitCode::from(2);
     }
-    let (fewest, most) = crate::bench::PEER_COPIES_RANGE;
-    if let Some(copies) = options.copies.filter(|c| !(fewest..=most).contains(c)) {
-        eprintln!("error: --copies: {copies} is outside the allowed range {fewest} to {most}");
+    if let Some(Err(e)) = options.copies.map(crate::bench::check_copies) {
+        eprintln!("error: {e}");
         return ExitCode::from(2);
     }
     let mut scales = Vec::new();
@@ -747,7 +746,7 @@ fn bench_peer(
         println!(
             "{p}_copies={copies} (the shipped packing {copies} times along each axis, box edge \
              {} m)",
-            copies as f64 * bench::PEER_EDGE
+            bench::peer_box_edge(copies)
         );
         println!("{p}_skin_m={skin:e}");
         println!("{p}_steps={} (after {} warm-up steps)", run.steps, warmup);
