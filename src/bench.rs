@@ -738,119 +738,254 @@ pub fn paper_timings(
     threads: &[usize],
     ball_steps: f64,
 ) -> Result<Vec<PaperTiming>, String> {
-    use crate::runner::run_protocol;
-    use crate::scenario::{self, build};
-    let path = root.join("scenarios/uniaxial.toml");
-    let overrides = [
-        format!("stage.pack.pack.scale={scale}"),
-        format!("stage.pack.pack.grow_steps={}", (pack_steps / 2).max(1)),
-        format!("stage.pack.until={{ steps = {pack_steps} }}"),
-        "stage.release.until={ steps = 200 }".to_string(),
-        format!("stage.load.until={{ steps = {steps} }}"),
-    ];
-    let loaded = scenario::load(&path, &overrides).map_err(|e| e.to_string())?;
-    let s = &loaded.scenario;
-    let load_at = s
-        .stages
+    let plan = PaperPlan {
+        pack_steps,
+        steps,
+        ball_steps,
+        rounds: 1,
+    };
+    let mut per_scale = paper_timings_in_rounds(root, &[scale], threads, &plan)?;
+    Ok(per_scale.pop().unwrap_or_default())
+}
+
+/// How [`paper_timings_in_rounds`] times the paper scene.
+#[derive(Clone, Copy, Debug)]
+pub struct PaperPlan {
+    /// Packing steps (the cap).
+    pub pack_steps: u64,
+    /// Timed loading steps.
+    pub steps: u64,
+    /// Ball-steps timed at each scale and thread count at least.
+    pub ball_steps: f64,
+    /// Rounds over the scales and thread counts; each round runs its share of every
+    /// scale's repeats, so that a slow spell of the machine falls on all of them. At most the
+    /// fewest repeats of a scale (at least three).
+    pub rounds: u32,
+}
+
+/// [`paper_timings`] at several scales, the runs in rounds: each scale is packed once, then
+/// every round runs each scale at each thread count its share of the repeats (one round is
+/// one scale after the other). A ratio between two scales (the linearity target) then comes
+/// from runs spread over the same minutes. One list of timings per scale, in `scales` order.
+pub fn paper_timings_in_rounds(
+    root: &Path,
+    scales: &[f64],
+    threads: &[usize],
+    plan: &PaperPlan,
+) -> Result<Vec<Vec<PaperTiming>>, String> {
+    let samples: Vec<PaperSample> = scales
         .iter()
-        .position(|st| st.name == "load")
-        .ok_or("scenarios/uniaxial.toml has no `load` stage")?;
-    // pack, bond and release once
-    let mut prep = s.clone();
-    prep.stages.truncate(load_at);
-    let mut sim = build::simulation(s);
-    let (_, failure) = run_protocol(&mut sim, &prep, "uniaxial.toml", true, |_, _| Ok(()));
-    if let Some(f) = failure {
-        return Err(f.to_string());
-    }
-    let state = crate::sample::SampleState::from_simulation(&mut sim);
-    let mut load = s.clone();
-    load.stages.drain(0..load_at);
-    let repeats = ((ball_steps / (sim.ball_count().max(1) as f64 * steps.max(1) as f64)).ceil()
-        as u32)
-        .clamp(3, 1000);
-    let mut out = Vec::new();
+        .map(|&scale| PaperSample::prepare(root, scale, plan))
+        .collect::<Result<_, _>>()?;
+    let mut pools = Vec::new();
     for &n in threads {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build()
-            .map_err(|e| e.to_string())?;
-        let timing = pool.install(|| -> Result<PaperTiming, String> {
-            let mut best = f64::INFINITY;
-            let mut checksum = None;
-            let (mut balls, mut contacts, mut rebuilt) = (0, 0, 0);
-            let mut last = None;
-            let mut in_step = Vec::new();
-            for _ in 0..repeats {
-                let mut sim = build::simulation(s);
-                sim.add_plugin(StepTimingPlugin);
-                crate::sample::restore(&mut sim, &state);
-                let before = rebuilds(&sim);
-                let (stages, failure) =
-                    run_protocol(&mut sim, &load, "uniaxial.toml", true, |_, _| Ok(()));
-                if let Some(f) = failure {
-                    return Err(f.to_string());
-                }
-                let seconds = stages.first().map(|r| r.wall_seconds).unwrap_or(0.0);
-                if seconds < best {
-                    best = seconds;
-                    let n = sim.ball_count();
-                    in_step = sim.world.resource::<StepTiming>().ns_per_ball_step(n);
-                }
-                let sum = state_checksum(&mut sim.world);
-                match checksum {
-                    // every run ends in the state of the first, so its counts stand for all
-                    None => {
-                        checksum = Some(sum);
-                        rebuilt = rebuilds(&sim) - before;
-                        balls = sim.ball_count();
-                        contacts =
-                            crate::systems::statistics::measure(&mut sim.world).active_contacts;
-                    }
-                    Some(first) if first != sum => {
-                        return Err(format!(
-                            "scale {scale}, {n} threads: two runs from the same state ended in \
-                             different states (checksums {first:016x} and {sum:016x})"
-                        ));
-                    }
-                    Some(_) => {}
-                }
-                last = Some(sim);
-            }
-            let (pairs, systems, core, force_windows) = match last.as_mut() {
-                Some(sim) => {
-                    let (pairs, systems, core) = system_breakdown(sim);
-                    // one thread: a window of 20,000 rows is too few tasks for two
-                    let windows = if n == 1 {
-                        force_on_windows(sim, 200)
-                    } else {
-                        Vec::new()
-                    };
-                    (pairs, systems, core, windows)
-                }
-                None => (0, Vec::new(), 0.0, Vec::new()),
-            };
-            Ok(PaperTiming {
-                scale,
-                threads: n,
-                balls,
-                contacts,
-                steps,
-                repeats,
-                rebuilds: rebuilt,
-                ns_per_particle_step: best * 1e9 / (steps as f64 * balls.max(1) as f64),
-                ns_per_contact_step: best * 1e9 / (steps as f64 * contacts.max(1) as f64),
-                checksum: checksum.unwrap_or_default(),
-                pairs,
-                systems,
-                core,
-                in_step,
-                force_windows,
-            })
-        })?;
-        out.push(timing);
+        pools.push(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n.max(1))
+                .build()
+                .map_err(|e| e.to_string())?,
+        );
     }
-    Ok(out)
+    // every round runs each scale at least once, so that the last has a run to break down
+    let fewest = samples.iter().map(|s| s.repeats).min().unwrap_or(1);
+    let rounds = plan.rounds.clamp(1, fewest.max(1));
+    let mut best: Vec<Vec<FastestRun>> = samples
+        .iter()
+        .map(|_| threads.iter().map(|_| FastestRun::default()).collect())
+        .collect();
+    let mut timings: Vec<Vec<PaperTiming>> = samples.iter().map(|_| Vec::new()).collect();
+    for round in 0..rounds {
+        for (k, sample) in samples.iter().enumerate() {
+            // this round's share of the repeats, the remainder in the first rounds
+            let share = sample.repeats / rounds + u32::from(round < sample.repeats % rounds);
+            for (j, (&n, pool)) in threads.iter().zip(&pools).enumerate() {
+                let fastest = &mut best[k][j];
+                let last = pool.install(|| -> Result<Option<Simulation>, String> {
+                    let mut last = None;
+                    for _ in 0..share {
+                        let mut run = sample.run()?;
+                        fastest.add(&mut run, sample.scale, n)?;
+                        last = Some(run.sim);
+                    }
+                    Ok(last)
+                })?;
+                if round + 1 == rounds {
+                    timings[k].push(pool.install(|| fastest.timing(sample, n, last)));
+                }
+            }
+        }
+    }
+    Ok(timings)
+}
+
+/// The paper scene packed, bonded and released once at one scale: the state each timed run
+/// restores, and the loading stage it runs.
+struct PaperSample {
+    /// Ball scale.
+    scale: f64,
+    /// The whole scenario, which builds each run's simulation.
+    scenario: crate::scenario::Scenario,
+    /// The scenario from its `load` stage on.
+    load: crate::scenario::Scenario,
+    /// The released sample.
+    state: crate::sample::SampleState,
+    /// Timed loading steps.
+    steps: u64,
+    /// Runs at each thread count.
+    repeats: u32,
+}
+
+impl PaperSample {
+    fn prepare(root: &Path, scale: f64, plan: &PaperPlan) -> Result<Self, String> {
+        use crate::runner::run_protocol;
+        use crate::scenario::{self, build};
+        let path = root.join("scenarios/uniaxial.toml");
+        let overrides = [
+            format!("stage.pack.pack.scale={scale}"),
+            format!(
+                "stage.pack.pack.grow_steps={}",
+                (plan.pack_steps / 2).max(1)
+            ),
+            format!("stage.pack.until={{ steps = {} }}", plan.pack_steps),
+            "stage.release.until={ steps = 200 }".to_string(),
+            format!("stage.load.until={{ steps = {} }}", plan.steps),
+        ];
+        let loaded = scenario::load(&path, &overrides).map_err(|e| e.to_string())?;
+        let s = loaded.scenario;
+        let load_at = s
+            .stages
+            .iter()
+            .position(|st| st.name == "load")
+            .ok_or("scenarios/uniaxial.toml has no `load` stage")?;
+        // pack, bond and release once
+        let mut prep = s.clone();
+        prep.stages.truncate(load_at);
+        let mut sim = build::simulation(&s);
+        let (_, failure) = run_protocol(&mut sim, &prep, "uniaxial.toml", true, |_, _| Ok(()));
+        if let Some(f) = failure {
+            return Err(f.to_string());
+        }
+        let state = crate::sample::SampleState::from_simulation(&mut sim);
+        let mut load = s.clone();
+        load.stages.drain(0..load_at);
+        let ball_steps_a_run = sim.ball_count().max(1) as f64 * plan.steps.max(1) as f64;
+        let repeats = ((plan.ball_steps / ball_steps_a_run).ceil() as u32).clamp(3, 1000);
+        Ok(PaperSample {
+            scale,
+            scenario: s,
+            load,
+            state,
+            steps: plan.steps,
+            repeats,
+        })
+    }
+
+    /// One timed run of the loading steps from the restored sample, on the current rayon
+    /// pool.
+    fn run(&self) -> Result<TimedRun, String> {
+        let mut sim = crate::scenario::build::simulation(&self.scenario);
+        sim.add_plugin(StepTimingPlugin);
+        crate::sample::restore(&mut sim, &self.state);
+        let before = rebuilds(&sim);
+        let (stages, failure) =
+            crate::runner::run_protocol(&mut sim, &self.load, "uniaxial.toml", true, |_, _| Ok(()));
+        if let Some(f) = failure {
+            return Err(f.to_string());
+        }
+        Ok(TimedRun {
+            seconds: stages.first().map(|r| r.wall_seconds).unwrap_or(0.0),
+            rebuilt: rebuilds(&sim) - before,
+            sim,
+        })
+    }
+}
+
+/// One timed run of [`PaperSample::run`].
+struct TimedRun {
+    /// Wall seconds of the loading steps.
+    seconds: f64,
+    /// Neighbour-list rebuilds in them.
+    rebuilt: u64,
+    /// The simulation they end with.
+    sim: Simulation,
+}
+
+/// The fastest run so far at one scale and thread count, and the state every run must end in.
+#[derive(Default)]
+struct FastestRun {
+    seconds: Option<f64>,
+    runs: u32,
+    checksum: Option<u64>,
+    balls: usize,
+    contacts: usize,
+    rebuilt: u64,
+    in_step: Vec<(&'static str, f64)>,
+}
+
+impl FastestRun {
+    /// Takes one run's figures; an end state other than the first run's is an error.
+    fn add(&mut self, run: &mut TimedRun, scale: f64, n: usize) -> Result<(), String> {
+        self.runs += 1;
+        let sim = &mut run.sim;
+        if self.seconds.is_none_or(|best| run.seconds < best) {
+            self.seconds = Some(run.seconds);
+            let balls = sim.ball_count();
+            self.in_step = sim.world.resource::<StepTiming>().ns_per_ball_step(balls);
+        }
+        let sum = state_checksum(&mut sim.world);
+        match self.checksum {
+            // every run ends in the state of the first, so its counts stand for all
+            None => {
+                self.checksum = Some(sum);
+                self.rebuilt = run.rebuilt;
+                self.balls = sim.ball_count();
+                self.contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
+                Ok(())
+            }
+            Some(first) if first != sum => Err(format!(
+                "scale {scale}, {n} threads: two runs from the same state ended in different \
+                 states (checksums {first:016x} and {sum:016x})"
+            )),
+            Some(_) => Ok(()),
+        }
+    }
+
+    /// The timing, with each hot system alone on `last`, the last run's final state (every
+    /// run ends in the same one).
+    fn timing(&self, sample: &PaperSample, n: usize, mut last: Option<Simulation>) -> PaperTiming {
+        let (pairs, systems, core, force_windows) = match last.as_mut() {
+            Some(sim) => {
+                let (pairs, systems, core) = system_breakdown(sim);
+                // one thread: a window of 20,000 rows is too few tasks for two
+                let windows = if n == 1 {
+                    force_on_windows(sim, 200)
+                } else {
+                    Vec::new()
+                };
+                (pairs, systems, core, windows)
+            }
+            None => (0, Vec::new(), 0.0, Vec::new()),
+        };
+        let best = self.seconds.unwrap_or(0.0);
+        let steps = sample.steps;
+        PaperTiming {
+            scale: sample.scale,
+            threads: n,
+            balls: self.balls,
+            contacts: self.contacts,
+            steps,
+            repeats: self.runs,
+            rebuilds: self.rebuilt,
+            ns_per_particle_step: best * 1e9 / (steps as f64 * self.balls.max(1) as f64),
+            ns_per_contact_step: best * 1e9 / (steps as f64 * self.contacts.max(1) as f64),
+            checksum: self.checksum.unwrap_or_default(),
+            pairs,
+            systems,
+            core,
+            in_step: self.in_step.clone(),
+            force_windows,
+        }
+    }
 }
 
 /// Bytes a step's force kernel streams over, MB: the contact table's columns it reads or

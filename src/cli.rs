@@ -613,28 +613,43 @@ fn bench_memory(threads: &[usize]) -> ExitCode {
 /// that the small samples are timed as long as the large one.
 const PAPER_BALL_STEPS: f64 = 5.0e7;
 
+/// Rounds of the paper bench over its scales and thread counts: the fastest run of each comes
+/// from the same minutes of this shared machine, so a slow spell cannot fall on one scale
+/// alone and decide the ratio between scales (docs/performance.md, "Fifteenth session").
+const PAPER_ROUNDS: u32 = 3;
+
 /// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
-/// 3.0, 1.5 and 1.0, at each thread count; then how the time per ball-step changes from
-/// scale 3.0 to 1.0 (the issue asks for linear in N: within 20%).
+/// 3.0, 1.5 and 1.0, at each thread count, in [`PAPER_ROUNDS`] rounds over them; then how the
+/// time per ball-step changes from scale 3.0 to 1.0 (the issue asks for linear in N: within
+/// 20%).
 fn bench_paper(
     root: &std::path::Path,
     threads: &[usize],
     steps: u64,
     scales: &[(f64, &'static str)],
 ) -> ExitCode {
-    let mut per_scale: Vec<(&str, Vec<crate::bench::PaperTiming>)> = Vec::new();
-    for &(scale, label) in scales {
-        match crate::bench::paper_timings(root, scale, 3000, steps, threads, PAPER_BALL_STEPS) {
-            Ok(ts) => {
-                for t in &ts {
-                    crate::bench::print_paper(&format!("csbdem_paper_{label}_t{}", t.threads), t);
-                }
-                per_scale.push((label, ts));
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                return ExitCode::FAILURE;
-            }
+    let plan = crate::bench::PaperPlan {
+        pack_steps: 3000,
+        steps,
+        ball_steps: PAPER_BALL_STEPS,
+        rounds: PAPER_ROUNDS,
+    };
+    let values: Vec<f64> = scales.iter().map(|&(scale, _)| scale).collect();
+    let timings = match crate::bench::paper_timings_in_rounds(root, &values, threads, &plan) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let per_scale: Vec<(&str, Vec<crate::bench::PaperTiming>)> = scales
+        .iter()
+        .map(|&(_, label)| label)
+        .zip(timings)
+        .collect();
+    for (label, ts) in &per_scale {
+        for t in ts {
+            crate::bench::print_paper(&format!("csbdem_paper_{label}_t{}", t.threads), t);
         }
     }
     let timed = |label: &str| per_scale.iter().find(|(l, _)| *l == label).map(|(_, t)| t);

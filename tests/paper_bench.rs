@@ -56,6 +56,41 @@ fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
     assert_eq!(more[0].checksum, timings[0].checksum);
 }
 
+/// In rounds, each scale and thread count gets its share of the repeats in every round, the
+/// remainder in the first rounds, and every run ends in the state one round gives.
+#[test]
+fn rounds_share_the_repeats_and_end_in_the_same_state() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let once = csbdem::bench::paper_timings(root, 3.0, 200, 20, &[1], 0.0)
+        .expect("paper bench at scale 3.0");
+    // four runs' worth of ball-steps in three rounds: two runs in the first, one in each other
+    let run = once[0].balls as f64 * 20.0;
+    let plan = csbdem::bench::PaperPlan {
+        pack_steps: 200,
+        steps: 20,
+        ball_steps: 4.0 * run - 1.0,
+        rounds: 3,
+    };
+    // the same scale twice: two samples packed apart, timed in turn
+    let rounds = csbdem::bench::paper_timings_in_rounds(root, &[3.0, 3.0], &[1, 2], &plan)
+        .expect("paper bench in rounds");
+    assert_eq!(rounds.len(), 2, "one list a scale");
+    for timings in &rounds {
+        assert_eq!(timings.len(), 2, "one timing a thread count");
+        for (t, n) in timings.iter().zip([1, 2]) {
+            assert_eq!(t.threads, n);
+            assert_eq!(t.repeats, 4, "runs at {n} threads");
+            assert_eq!(t.checksum, once[0].checksum, "{n} threads");
+            assert_eq!(t.rebuilds, once[0].rebuilds, "{n} threads");
+            assert!(t.ns_per_particle_step > 0.0 && t.ns_per_particle_step.is_finite());
+        }
+    }
+    // each scale's breakdown, from its last round's run: as one round's
+    assert_eq!(rounds[1][0].pairs, once[0].pairs);
+    assert_eq!(rounds[1][0].systems.len(), once[0].systems.len());
+    assert!(rounds[1][0].core > 0.0);
+}
+
 /// `--scales` takes only the bench's scales, and only for the paper scene; a bad value is
 /// named with the allowed ones, before any work starts.
 #[test]
