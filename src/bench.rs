@@ -68,6 +68,8 @@ pub struct Timing {
     pub systems: Vec<(&'static str, f64)>,
     /// Neighbour-list rebuilds during the timed steps.
     pub rebuilds: u64,
+    /// Timed steps whose displacement check made its pass over the balls.
+    pub displacement_passes: u64,
     /// Checksum of positions and velocities at the end.
     pub checksum: u64,
 }
@@ -144,11 +146,20 @@ fn rebuilds(sim: &Simulation) -> u64 {
         .map_or(0, |l| l.rebuilds)
 }
 
+/// Displacement checks so far that made their pass over the balls (0 before the broad phase
+/// exists): the others knew from the balls' travel that no ball could be near the skin.
+fn displacement_passes(sim: &Simulation) -> u64 {
+    sim.world
+        .get_resource::<crate::systems::broadphase::NeighborList>()
+        .map_or(0, |l| l.displacement_passes)
+}
+
 /// Times `steps` steps after `warmup`, then each hot system alone.
 pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timing, String> {
     sim.add_plugin(StepTimingPlugin);
     sim.step_n(warmup).map_err(|d| d.to_string())?;
     let r0 = rebuilds(sim);
+    let p0 = displacement_passes(sim);
     sim.world.resource_mut::<StepTiming>().reset();
     let t = Instant::now();
     sim.step_n(steps).map_err(|d| d.to_string())?;
@@ -164,6 +175,7 @@ pub fn time_scene(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<Timin
         ns_per_particle_step: total * 1e9 / (steps as f64 * balls as f64),
         ns_per_contact_step: total * 1e9 / (steps as f64 * contacts.max(1) as f64),
         rebuilds: rebuilds(sim) - r0,
+        displacement_passes: displacement_passes(sim) - p0,
         checksum,
         in_step,
         ..Default::default()
@@ -212,11 +224,13 @@ pub fn time_systems(
     scheds.push(("integrate", s));
     let mut s = Schedule::default();
     // the systems timed before moved the balls past the skin without a rebuild; the check
-    // returns at once when a rebuild is already due, so the flag is cleared before each run
+    // returns at once when a rebuild is already due, so the flag is cleared before each run,
+    // and so is the bound of travel that would let it skip its pass over the balls
     s.add_systems(
         (
             |mut list: ResMut<crate::systems::broadphase::NeighborList>| {
                 list.rebuild_requested = false;
+                list.travel = None;
             },
             crate::systems::broadphase::check_displacements,
         )
@@ -342,6 +356,7 @@ pub fn print(prefix: &str, t: &Timing) {
     print_systems(prefix, &t.systems, t.core_ns_per_pair_step);
     print_in_step(prefix, &t.in_step);
     println!("{prefix}_rebuilds={}", t.rebuilds);
+    print_displacement_passes(prefix, t.displacement_passes);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }
 
@@ -522,6 +537,8 @@ pub struct PeerRun {
     pub steps: u64,
     /// Neighbour-list rebuilds during the timed steps.
     pub rebuilds: u64,
+    /// Timed steps whose displacement check made its pass over the balls.
+    pub displacement_passes: u64,
     /// Checksum of positions and velocities at the end.
     pub checksum: u64,
     /// The force history, every [`PEER_SAMPLE_EVERY`] steps.
@@ -569,11 +586,12 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
         ..Default::default()
     };
     let mut counts: Vec<usize> = Vec::new();
-    let mut r0 = 0;
+    let (mut r0, mut p0) = (0, 0);
     sim.add_plugin(StepTimingPlugin);
     for k in 0..=last {
         if k == warmup + 1 {
             r0 = rebuilds(sim);
+            p0 = displacement_passes(sim);
             sim.world.resource_mut::<StepTiming>().reset();
         }
         let z = sim
@@ -606,6 +624,7 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
     }
     run.contacts = counts.iter().sum::<usize>() as f64 / counts.len().max(1) as f64;
     run.rebuilds = rebuilds(sim) - r0;
+    run.displacement_passes = displacement_passes(sim) - p0;
     run.checksum = state_checksum(&mut sim.world);
     run.in_step = sim
         .world
@@ -702,6 +721,8 @@ pub struct PaperTiming {
     pub repeats: u32,
     /// Neighbour-list rebuilds in the timed steps (a less settled sample rebuilds more often).
     pub rebuilds: u64,
+    /// Timed steps whose displacement check made its pass over the balls.
+    pub displacement_passes: u64,
     /// Loading, ns per ball per step.
     pub ns_per_particle_step: f64,
     /// Loading, ns per force-carrying contact per step.
@@ -886,7 +907,7 @@ impl PaperSample {
         let mut sim = crate::scenario::build::simulation(&self.scenario);
         sim.add_plugin(StepTimingPlugin);
         crate::sample::restore(&mut sim, &self.state);
-        let before = rebuilds(&sim);
+        let before = (rebuilds(&sim), displacement_passes(&sim));
         let (stages, failure) =
             crate::runner::run_protocol(&mut sim, &self.load, "uniaxial.toml", true, |_, _| Ok(()));
         if let Some(f) = failure {
@@ -894,7 +915,8 @@ impl PaperSample {
         }
         Ok(TimedRun {
             seconds: stages.first().map(|r| r.wall_seconds).unwrap_or(0.0),
-            rebuilt: rebuilds(&sim) - before,
+            rebuilt: rebuilds(&sim) - before.0,
+            passes: displacement_passes(&sim) - before.1,
             sim,
         })
     }
@@ -906,6 +928,8 @@ struct TimedRun {
     seconds: f64,
     /// Neighbour-list rebuilds in them.
     rebuilt: u64,
+    /// Displacement checks in them that made their pass over the balls.
+    passes: u64,
     /// The simulation they end with.
     sim: Simulation,
 }
@@ -919,6 +943,7 @@ struct FastestRun {
     balls: usize,
     contacts: usize,
     rebuilt: u64,
+    passes: u64,
     in_step: Vec<(&'static str, f64)>,
 }
 
@@ -938,6 +963,7 @@ impl FastestRun {
             None => {
                 self.checksum = Some(sum);
                 self.rebuilt = run.rebuilt;
+                self.passes = run.passes;
                 self.balls = sim.ball_count();
                 self.contacts = crate::systems::statistics::measure(&mut sim.world).active_contacts;
                 Ok(())
@@ -976,6 +1002,7 @@ impl FastestRun {
             steps,
             repeats: self.runs,
             rebuilds: self.rebuilt,
+            displacement_passes: self.passes,
             ns_per_particle_step: best * 1e9 / (steps as f64 * self.balls.max(1) as f64),
             ns_per_contact_step: best * 1e9 / (steps as f64 * self.contacts.max(1) as f64),
             checksum: self.checksum.unwrap_or_default(),
@@ -1011,6 +1038,14 @@ pub fn kernel_working_set(pairs: usize, balls: usize) -> (f64, f64) {
     (mb(pairs * row), mb(balls * ball))
 }
 
+/// Prints how many timed steps' displacement checks made their pass over the balls.
+pub fn print_displacement_passes(prefix: &str, passes: u64) {
+    println!(
+        "{prefix}_displacement_passes={passes} (timed steps whose displacement check read every \
+         ball; the others knew from the balls' travel that none was near the skin)"
+    );
+}
+
 /// Prints a paper-scene timing as `prefix_key=value` lines.
 pub fn print_paper(prefix: &str, t: &PaperTiming) {
     println!("{prefix}_balls={}", t.balls);
@@ -1024,6 +1059,7 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
         t.repeats
     );
     println!("{prefix}_rebuilds={} (in the timed steps)", t.rebuilds);
+    print_displacement_passes(prefix, t.displacement_passes);
     println!(
         "{prefix}_ns_per_particle_step={:.2}",
         t.ns_per_particle_step

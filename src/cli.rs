@@ -780,6 +780,7 @@ fn bench_peer(
             );
         }
         println!("{p}_rebuilds={}", run.rebuilds);
+        bench::print_displacement_passes(&p, run.displacement_passes);
         println!("{p}_listed_pairs={pairs} (at the end)");
         bench::print_systems(&p, &systems, core);
         bench::print_in_step(&p, &run.in_step);

@@ -21,7 +21,11 @@ pub struct Ball;
 pub struct BallId(pub u32);
 
 /// Centre of a ball, m.
+///
+/// The column keeps a summary tick, so that the broad phase learns in one read whether any
+/// position was written outside integration (which bypasses change detection).
 #[derive(Component, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[component(summary_tick)]
 pub struct Position(pub DVec3);
 
 /// Translational velocity, m/s (leapfrog: the value at the last half step).

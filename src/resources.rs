@@ -51,6 +51,16 @@ impl Default for TimeStep {
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Gravity(pub DVec3);
 
+/// How far the balls moved in the integrations since the broad phase last took the figure:
+/// the sum of each integration's largest `|v dt|`, m, a bound on any ball's travel. The
+/// broad phase adds it up between rebuilds and skips its pass over the balls while the sum
+/// is well inside the skin ([`crate::systems::broadphase::check_displacements`]).
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq)]
+pub struct BallTravel {
+    /// Metres since the last take; 0 when no integration ran since.
+    pub since_taken: f64,
+}
+
 /// Local non-viscous damping coefficient alpha (spec Section 5; PFC default 0.7).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LocalDamping(pub f64);

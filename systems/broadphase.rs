@@ -14,7 +14,7 @@ use rayon::prelude::*;
 
 use crate::components::*;
 use crate::parallel::{CHUNK, max_by_index, min_by_index};
-use crate::resources::{Health, SimClock, TimeStep, TimeStepRule};
+use crate::resources::{BallTravel, Health, SimClock, TimeStep, TimeStepRule};
 use crate::simulation::{Plugin, Simulation, StepSystems};
 use crate::systems::contact::model::ContactModels;
 use crate::systems::contact::stiffness::PairSize;
@@ -40,6 +40,12 @@ pub struct NeighborList {
     pub rebuild_requested: bool,
     /// Number of rebuilds so far.
     pub rebuilds: u64,
+    /// A bound on how far any ball is from its reference, m, from [`BallTravel`]: while it
+    /// is well inside the skin the displacement check skips its pass over the balls. `None`:
+    /// not known (before the first rebuild, or after a ball moved outside integration).
+    pub travel: Option<f64>,
+    /// Steps whose displacement check made its pass over the balls.
+    pub displacement_passes: u64,
 }
 
 /// For each ball, the contacts it takes part in (CSR), and for each wall its contacts.
@@ -125,6 +131,7 @@ impl Plugin for BroadPhasePlugin {
             .insert_resource(NeighborSettings { skin: self.skin });
         sim.world.init_resource::<NeighborList>();
         sim.world.init_resource::<ContactAdjacency>();
+        sim.world.init_resource::<BallTravel>();
         sim.add_systems(
             StepSystems::BroadPhase,
             (check_displacements, rebuild_contacts.run_if(rebuild_due)).chain(),
@@ -139,30 +146,45 @@ fn rebuild_due(list: Res<NeighborList>) -> bool {
     list.rebuild_requested
 }
 
+/// A bound of travel this close to the skin's limits sends the check to its pass over the
+/// balls: far more than the rounding of a position's sums over millions of steps.
+const TRAVEL_MARGIN: f64 = 1e-6;
+
 /// Asks for a rebuild when a ball or wall moved far enough that a pair might have entered
 /// the skin unseen, or when balls were added.
+///
+/// The balls' part is exact: their largest distance from the reference. The pass over the
+/// balls that measures it is skipped while [`BallTravel`]'s bound says no ball can be near
+/// the limit, so the check asks for a rebuild on the same steps as a pass every step would.
+/// A position written outside integration (any write that change detection sees) makes the
+/// bound unknown until the next pass.
 pub fn check_displacements(
-    balls: Query<&Position, With<Ball>>,
+    balls: Query<Ref<Position>, With<Ball>>,
     walls: Query<(&WallId, &WallPlane), With<Wall>>,
     settings: Res<NeighborSettings>,
+    mut travel: ResMut<BallTravel>,
     mut list: ResMut<NeighborList>,
 ) {
+    let travelled = std::mem::take(&mut travel.since_taken);
     if list.rebuild_requested {
         return;
     }
     let Ok(chunks) = balls.contiguous_iter() else {
         return;
     };
-    let position = single_chunk(chunks, "balls").unwrap_or(&[]);
+    // whether a position was written where change detection sees it; a column without its
+    // summary tick counts as written
+    let (position, moved_otherwise): (&[Position], bool) = match single_chunk(chunks, "balls") {
+        Some(chunk) => {
+            let (position, ticks) = ContiguousRef::split(chunk);
+            (position, ticks.summary_tick_is_changed().unwrap_or(true))
+        }
+        None => (&[], true),
+    };
     if position.len() != list.reference.len() {
         list.rebuild_requested = true;
         return;
     }
-    let reference = &list.reference;
-    let ball_move = max_by_index(position.len(), |i| {
-        (position[i].0 - reference[i]).length_squared()
-    })
-    .sqrt();
     let mut wall_move = 0.0_f64;
     for (id, plane) in walls.iter() {
         match list.wall_reference.get(id.0 as usize).copied().flatten() {
@@ -174,9 +196,28 @@ pub fn check_displacements(
         }
     }
     let skin = settings.skin;
+    let bound = list
+        .travel
+        .filter(|_| !moved_otherwise)
+        .map(|t| t + travelled);
+    let limit = skin * (1.0 - TRAVEL_MARGIN);
+    if let Some(t) = bound
+        && 2.0 * t < limit
+        && t + wall_move < limit
+    {
+        list.travel = Some(t);
+        return;
+    }
+    list.displacement_passes += 1;
+    let reference = &list.reference;
+    let ball_move = max_by_index(position.len(), |i| {
+        (position[i].0 - reference[i]).length_squared()
+    })
+    .sqrt();
     if 2.0 * ball_move >= skin || ball_move + wall_move >= skin {
         list.rebuild_requested = true;
     }
+    list.travel = Some(ball_move);
 }
 
 /// Asks for a rebuild at the next step (after walls are removed or models change).
@@ -296,6 +337,7 @@ pub fn rebuild_contacts(world: &mut World) {
         list.wall_reference[k] = Some(plane.point);
     }
     list.rebuild_requested = false;
+    list.travel = Some(0.0);
     list.rebuilds += 1;
 }
 

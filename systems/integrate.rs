@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
-use crate::resources::{Gravity, Health, LocalDamping, SimClock, TimeStep};
+use crate::resources::{BallTravel, Gravity, Health, LocalDamping, SimClock, TimeStep};
 use crate::table::single_chunk;
 
 #[inline(always)]
@@ -64,6 +64,7 @@ pub fn integrate_translation(
     damping: Res<LocalDamping>,
     clock: Res<SimClock>,
     mut health: ResMut<Health>,
+    travel: Option<ResMut<BallTravel>>,
 ) {
     let Ok(chunks) = balls.contiguous_iter_mut() else {
         return;
@@ -74,7 +75,9 @@ pub fn integrate_translation(
     let dt = time_step.dt;
     let g = gravity.0;
     let alpha = damping.0;
-    let bad: Option<usize> = (
+    // the first bad row, and the largest squared move (max: exact, so the grouping cannot
+    // change it)
+    let (bad, largest): (Option<usize>, f64) = (
         pos.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
         vel.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
         force.par_chunks(ROWS_PER_TASK),
@@ -86,28 +89,38 @@ pub fn integrate_translation(
         .map(|(c, (p, v, f, m, motion))| {
             // no branch per ball for the check: all finite is the rule, the search the exception
             let mut finite = true;
+            let mut largest = 0.0_f64;
             for k in 0..p.len() {
                 if motion[k] == BallMotion::Free {
                     let total = f[k].0 + m[k].0 * g;
                     v[k].0 += damped(total, v[k].0, alpha) * (dt / m[k].0);
                 }
-                p[k].0 += v[k].0 * dt;
+                let step = v[k].0 * dt;
+                p[k].0 += step;
+                largest = largest.max(step.length_squared());
                 finite &= all_finite(p[k].0, v[k].0);
             }
             if finite {
-                return None;
+                return (None, largest);
             }
-            (0..p.len())
+            let bad = (0..p.len())
                 .find(|&k| !all_finite(p[k].0, v[k].0))
-                .map(|k| c * ROWS_PER_TASK + k)
+                .map(|k| c * ROWS_PER_TASK + k);
+            (bad, largest)
         })
         .reduce(
-            || None,
-            |x, y| match (x, y) {
-                (Some(a), Some(b)) => Some(a.min(b)),
-                (a, b) => a.or(b),
+            || (None, 0.0),
+            |(x, lx), (y, ly)| {
+                let bad = match (x, y) {
+                    (Some(a), Some(b)) => Some(a.min(b)),
+                    (a, b) => a.or(b),
+                };
+                (bad, lx.max(ly))
             },
         );
+    if let Some(mut travel) = travel {
+        travel.since_taken += largest.sqrt();
+    }
     if let Some(row) = bad {
         health.fail(
             clock.step,

@@ -8,7 +8,7 @@ use csbdem::components::*;
 use csbdem::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
 use csbdem::systems::DemPlugins;
 use csbdem::systems::accumulate::{ForcesScattered, accumulate_forces};
-use csbdem::systems::broadphase::ContactAdjacency;
+use csbdem::systems::broadphase::{ContactAdjacency, NeighborList, check_displacements};
 use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
 use csbdem::systems::contact::stiffness::StiffnessRule;
 use csbdem::systems::step_timing::{StepTiming, StepTimingPlugin};
@@ -405,4 +405,109 @@ fn step_timing_charges_each_set_its_own_time() {
     );
     sim.step_n(1).unwrap();
     assert_eq!(sim.world.resource::<StepTiming>().steps, 1);
+}
+
+/// Rebuilds after each step, displacement passes and the balls' final bits of a lattice of
+/// balls falling onto a floor; with `pass_every_step` the travel bound is forgotten before
+/// each check, so the check reads every ball every step, as it did before it had the bound.
+fn falling_lattice(pass_every_step: bool) -> (Vec<u64>, u64, Vec<[u64; 3]>) {
+    fn forget_travel(mut list: ResMut<NeighborList>) {
+        list.travel = None;
+    }
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 0.0 }, 0.0),
+        false,
+        TimeStepRule::Fixed(2e-6),
+    );
+    sim.world
+        .insert_resource(Gravity(DVec3::new(0.0, 0.0, -9.81)));
+    sim.spawn_wall(floor());
+    let r = 1.0e-3;
+    let mut balls = Vec::new();
+    for iz in 0..6 {
+        for iy in 0..5 {
+            for ix in 0..5 {
+                let c = DVec3::new(ix as f64, iy as f64, iz as f64) * 2.2 * r;
+                // each layer a little apart and shifted, so that layers land on each other
+                let shift = DVec3::new(0.3 * r * (iz % 2) as f64, 0.0, r + 0.5 * r * iz as f64);
+                balls.push(ball(c + shift, r));
+            }
+        }
+    }
+    sim.spawn_balls(balls);
+    if pass_every_step {
+        sim.add_systems(
+            StepSystems::BroadPhase,
+            forget_travel.before(check_displacements),
+        );
+    }
+    let mut history = Vec::new();
+    for _ in 0..3000 {
+        sim.step().unwrap();
+        history.push(sim.world.resource::<NeighborList>().rebuilds);
+    }
+    let passes = sim.world.resource::<NeighborList>().displacement_passes;
+    let mut q = sim.world.query::<(&BallId, &Position)>();
+    let mut bits: Vec<_> = q
+        .iter(&sim.world)
+        .map(|(id, p)| (id.0, p.0.to_array().map(f64::to_bits)))
+        .collect();
+    bits.sort();
+    (history, passes, bits.into_iter().map(|(_, b)| b).collect())
+}
+
+/// The check skips its pass over the balls while their travel is well inside the skin, and
+/// asks for the rebuilds on the same steps as a pass every step: the same bits.
+#[test]
+fn the_travel_bound_skips_passes_but_not_rebuilds() {
+    let (skipping, passes, bits) = falling_lattice(false);
+    let (every, every_passes, every_bits) = falling_lattice(true);
+    // every check but the first (it finds no reference yet) and those after a rebuild request
+    assert!(every_passes > 2900, "{every_passes} passes");
+    assert!(
+        *every.last().unwrap() > 3,
+        "the balls fall through several skins: {} rebuilds",
+        every.last().unwrap()
+    );
+    let first_apart = skipping.iter().zip(&every).position(|(a, b)| a != b);
+    assert_eq!(
+        first_apart, None,
+        "the first step whose rebuild count differs"
+    );
+    assert_eq!(bits, every_bits, "the balls' positions");
+    assert!(
+        passes < every_passes / 2,
+        "passes: {passes} with the bound, {every_passes} without"
+    );
+}
+
+/// A ball moved outside integration (a write change detection sees) is not covered by the
+/// travel bound: the next check reads every ball and asks for the rebuild.
+#[test]
+fn a_ball_moved_outside_integration_is_checked() {
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 0.0 }, 0.0),
+        false,
+        TimeStepRule::Fixed(1e-6),
+    );
+    sim.spawn_balls(vec![
+        ball(DVec3::ZERO, 1e-3),
+        ball(DVec3::new(0.01, 0.0, 0.0), 1e-3),
+    ]);
+    sim.step_n(3).unwrap();
+    let before = sim.world.resource::<NeighborList>().rebuilds;
+    assert_eq!(before, 1, "the first step's rebuild only");
+    let skin = 1e-4;
+    let mut q = sim.world.query::<(&BallId, &mut Position)>();
+    for (id, mut p) in q.iter_mut(&mut sim.world) {
+        if id.0 == 0 {
+            p.0.x += 0.6 * skin;
+        }
+    }
+    sim.step().unwrap();
+    assert_eq!(
+        sim.world.resource::<NeighborList>().rebuilds,
+        before + 1,
+        "a move of 0.6 skins asks for a rebuild"
+    );
 }

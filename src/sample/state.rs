@@ -613,6 +613,9 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
                 entities,
                 rebuild_requested: nb.rebuild_requested,
                 rebuilds: nb.rebuilds,
+                // not saved: the first check measures it
+                travel: None,
+                displacement_passes: 0,
             });
         }
         None => {
