@@ -776,7 +776,7 @@ pub struct PaperPlan {
     pub pack_steps: u64,
     /// Timed loading steps.
     pub steps: u64,
-    /// Ball-steps timed at each scale and thread count at least.
+    /// Ball-steps to time at each scale and thread count: the runs they take, from 3 to 1,000.
     pub ball_steps: f64,
     /// Rounds over the scales and thread counts; each round runs its share of every
     /// scale's repeats, so that a slow spell of the machine falls on all of them. At most the
@@ -817,8 +817,7 @@ pub fn paper_timings_in_rounds(
     let mut timings: Vec<Vec<PaperTiming>> = samples.iter().map(|_| Vec::new()).collect();
     for round in 0..rounds {
         for (k, sample) in samples.iter().enumerate() {
-            // this round's share of the repeats, the remainder in the first rounds
-            let share = sample.repeats / rounds + u32::from(round < sample.repeats % rounds);
+            let share = round_share(sample.repeats, rounds, round);
             for (j, (&n, pool)) in threads.iter().zip(&pools).enumerate() {
                 let fastest = &mut best[k][j];
                 let last = pool.install(|| -> Result<Option<Simulation>, String> {
@@ -839,6 +838,13 @@ pub fn paper_timings_in_rounds(
     Ok(timings)
 }
 
+/// Round `round`'s share of `repeats` runs over `rounds` rounds: as even as they go, the
+/// remainder in the first rounds.
+pub fn round_share(repeats: u32, rounds: u32, round: u32) -> u32 {
+    let rounds = rounds.max(1);
+    repeats / rounds + u32::from(round < repeats % rounds)
+}
+
 /// The paper scene packed, bonded and released once at one scale: the state each timed run
 /// restores, and the loading stage it runs.
 struct PaperSample {
@@ -857,6 +863,8 @@ struct PaperSample {
 }
 
 impl PaperSample {
+    /// Packs (capped at `plan.pack_steps`), bonds and releases the sample at `scale`, and
+    /// sets its repeats from `plan.ball_steps`.
     fn prepare(root: &Path, scale: f64, plan: &PaperPlan) -> Result<Self, String> {
         use crate::runner::run_protocol;
         use crate::scenario::{self, build};
@@ -937,13 +945,21 @@ struct TimedRun {
 /// The fastest run so far at one scale and thread count, and the state every run must end in.
 #[derive(Default)]
 struct FastestRun {
+    /// Wall seconds of the fastest run so far.
     seconds: Option<f64>,
+    /// Runs so far.
     runs: u32,
+    /// The first run's end state, which every run must end in.
     checksum: Option<u64>,
+    /// Balls of the first run (as of every run: they all end in one state).
     balls: usize,
+    /// Force-carrying contacts at the first run's end.
     contacts: usize,
+    /// Rebuilds in the first run's timed steps.
     rebuilt: u64,
+    /// Displacement passes in them.
     passes: u64,
+    /// Each step set inside the fastest run, ns per ball per step.
     in_step: Vec<(&'static str, f64)>,
 }
 

@@ -621,7 +621,8 @@ const PAPER_ROUNDS: u32 = 3;
 /// `csbdem bench --scene paper`: the loading stage of the paper's CSB scene at ball scales
 /// 3.0, 1.5 and 1.0, at each thread count, in [`PAPER_ROUNDS`] rounds over them; then how the
 /// time per ball-step changes from scale 3.0 to 1.0 (the issue asks for linear in N: within
-/// 20%).
+/// 20%). Every scale is packed first and the figures are printed after the last round, so a
+/// failure prints none.
 fn bench_paper(
     root: &std::path::Path,
     threads: &[usize],

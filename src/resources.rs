@@ -52,9 +52,10 @@ impl Default for TimeStep {
 pub struct Gravity(pub DVec3);
 
 /// How far the balls moved in the integrations since the broad phase last took the figure:
-/// the sum of each integration's largest `|v dt|`, m, a bound on any ball's travel. The
-/// broad phase adds it up between rebuilds and skips its pass over the balls while the sum
-/// is well inside the skin ([`crate::systems::broadphase::check_displacements`]).
+/// the sum of each integration's largest `|v dt|` and the rounding of the positions' sums, m,
+/// a bound on any ball's travel. The broad phase adds it up between its passes over the
+/// balls and skips them while the sum is inside the skin's limits
+/// ([`crate::systems::broadphase::check_displacements`]).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq)]
 pub struct BallTravel {
     /// Metres since the last take; 0 when no integration ran since.

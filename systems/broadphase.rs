@@ -40,11 +40,13 @@ pub struct NeighborList {
     pub rebuild_requested: bool,
     /// Number of rebuilds so far.
     pub rebuilds: u64,
-    /// A bound on how far any ball is from its reference, m, from [`BallTravel`]: while it
-    /// is well inside the skin the displacement check skips its pass over the balls. `None`:
-    /// not known (before the first rebuild, or after a ball moved outside integration).
+    /// A bound on how far any ball is from its reference, m: the last pass's exact figure (0
+    /// at a rebuild) plus the [`BallTravel`] since. While it is inside the skin's limits the
+    /// displacement check skips its pass over the balls. `None`: not known (before the first
+    /// rebuild, after a restore); a position written outside integration forces a pass too.
     pub travel: Option<f64>,
-    /// Steps whose displacement check made its pass over the balls.
+    /// Displacement checks, in any schedule, that made their pass over the balls (not saved
+    /// with a sample: a restored list counts from 0).
     pub displacement_passes: u64,
 }
 
@@ -146,9 +148,10 @@ fn rebuild_due(list: Res<NeighborList>) -> bool {
     list.rebuild_requested
 }
 
-/// A bound of travel this close to the skin's limits sends the check to its pass over the
-/// balls: far more than the rounding of a position's sums over millions of steps.
-const TRAVEL_MARGIN: f64 = 1e-6;
+/// The fraction of the skin a bound of travel must stay short of its limits by for the check
+/// to skip its pass: room for the rounding of the bound's own sums and of the pass's
+/// distances, which are some 1e-16 of the skin (the positions' rounding is in the bound).
+const TRAVEL_MARGIN_OF_SKIN: f64 = 1e-6;
 
 /// Asks for a rebuild when a ball or wall moved far enough that a pair might have entered
 /// the skin unseen, or when balls were added.
@@ -156,8 +159,10 @@ const TRAVEL_MARGIN: f64 = 1e-6;
 /// The balls' part is exact: their largest distance from the reference. The pass over the
 /// balls that measures it is skipped while [`BallTravel`]'s bound says no ball can be near
 /// the limit, so the check asks for a rebuild on the same steps as a pass every step would.
-/// A position written outside integration (any write that change detection sees) makes the
-/// bound unknown until the next pass.
+/// A position written outside integration makes the bound unknown and forces the pass: any
+/// write through a typed `Mut<Position>` (a query's `&mut Position`, `World::get_mut`) and
+/// any spawn updates `Position`'s summary tick. bevy 0.20's untyped `MutUntyped` does not,
+/// and nothing here writes positions that way.
 pub fn check_displacements(
     balls: Query<Ref<Position>, With<Ball>>,
     walls: Query<(&WallId, &WallPlane), With<Wall>>,
@@ -170,6 +175,8 @@ pub fn check_displacements(
         return;
     }
     let Ok(chunks) = balls.contiguous_iter() else {
+        // the travel just taken is lost with this step: the bound with it
+        list.travel = None;
         return;
     };
     // whether a position was written where change detection sees it; a column without its
@@ -200,7 +207,7 @@ pub fn check_displacements(
         .travel
         .filter(|_| !moved_otherwise)
         .map(|t| t + travelled);
-    let limit = skin * (1.0 - TRAVEL_MARGIN);
+    let limit = skin * (1.0 - TRAVEL_MARGIN_OF_SKIN);
     if let Some(t) = bound
         && 2.0 * t < limit
         && t + wall_move < limit

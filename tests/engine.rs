@@ -8,7 +8,9 @@ use csbdem::components::*;
 use csbdem::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
 use csbdem::systems::DemPlugins;
 use csbdem::systems::accumulate::{ForcesScattered, accumulate_forces};
-use csbdem::systems::broadphase::{ContactAdjacency, NeighborList, check_displacements};
+use csbdem::systems::broadphase::{
+    ContactAdjacency, NeighborList, NeighborSettings, check_displacements,
+};
 use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
 use csbdem::systems::contact::stiffness::StiffnessRule;
 use csbdem::systems::step_timing::{StepTiming, StepTimingPlugin};
@@ -497,7 +499,7 @@ fn a_ball_moved_outside_integration_is_checked() {
     sim.step_n(3).unwrap();
     let before = sim.world.resource::<NeighborList>().rebuilds;
     assert_eq!(before, 1, "the first step's rebuild only");
-    let skin = 1e-4;
+    let skin = sim.world.resource::<NeighborSettings>().skin;
     let mut q = sim.world.query::<(&BallId, &mut Position)>();
     for (id, mut p) in q.iter_mut(&mut sim.world) {
         if id.0 == 0 {

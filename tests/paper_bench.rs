@@ -57,13 +57,25 @@ fn repeated_timed_runs_end_in_the_same_state_on_any_thread_count() {
 }
 
 /// In rounds, each scale and thread count gets its share of the repeats in every round, the
-/// remainder in the first rounds, and every run ends in the state one round gives.
+/// remainder in the first rounds (`round_share`), the shares add up to the repeats, and every
+/// run ends in the state one round gives.
 #[test]
 fn rounds_share_the_repeats_and_end_in_the_same_state() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let once = csbdem::bench::paper_timings(root, 3.0, 200, 20, &[1], 0.0)
         .expect("paper bench at scale 3.0");
     // four runs' worth of ball-steps in three rounds: two runs in the first, one in each other
+    let shares: Vec<u32> = (0..3)
+        .map(|k| csbdem::bench::round_share(4, 3, k))
+        .collect();
+    assert_eq!(shares, [2, 1, 1]);
+    assert_eq!(
+        (0..4)
+            .map(|k| csbdem::bench::round_share(24, 4, k))
+            .sum::<u32>(),
+        24
+    );
+    assert_eq!(csbdem::bench::round_share(3, 3, 2), 1, "every round runs");
     let run = once[0].balls as f64 * 20.0;
     let plan = csbdem::bench::PaperPlan {
         pack_steps: 200,
