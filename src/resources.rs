@@ -52,14 +52,16 @@ impl Default for TimeStep {
 pub struct Gravity(pub DVec3);
 
 /// How far the balls moved in the integrations since the broad phase last took the figure:
-/// the sum of each integration's largest `|v dt|` and the rounding of the positions' sums, m,
-/// a bound on any ball's travel. The broad phase adds it up between its passes over the
-/// balls and skips them while the sum is inside the skin's limits
-/// ([`crate::systems::broadphase::check_displacements`]).
+/// the sum of each integration's largest `|v dt|`, m, a bound on any ball's travel but for
+/// the rounding of the positions' sums, which the broad phase adds from `steps`. It adds
+/// the figures up between its passes over the balls and skips them while the sum is inside
+/// the skin's limits ([`crate::systems::broadphase::check_displacements`]).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq)]
 pub struct BallTravel {
     /// Metres since the last take; 0 when no integration ran since.
     pub since_taken: f64,
+    /// Integrations since the last take.
+    pub steps: u64,
 }
 
 /// Local non-viscous damping coefficient alpha (spec Section 5; PFC default 0.7).

@@ -45,6 +45,10 @@ pub struct NeighborList {
     /// displacement check skips its pass over the balls. `None`: not known (before the first
     /// rebuild, after a restore); a position written outside integration forces a pass too.
     pub travel: Option<f64>,
+    /// The largest coordinate of any reference, m: with `travel` (a distance from the
+    /// references), a bound on every coordinate since, for the rounding of the positions'
+    /// sums.
+    pub farthest: f64,
     /// Displacement checks, in any schedule, that made their pass over the balls (not saved
     /// with a sample: a restored list counts from 0).
     pub displacement_passes: u64,
@@ -170,7 +174,10 @@ pub fn check_displacements(
     mut travel: ResMut<BallTravel>,
     mut list: ResMut<NeighborList>,
 ) {
-    let travelled = std::mem::take(&mut travel.since_taken);
+    let BallTravel {
+        since_taken: travelled,
+        steps,
+    } = std::mem::take(&mut *travel);
     if list.rebuild_requested {
         return;
     }
@@ -203,10 +210,13 @@ pub fn check_displacements(
         }
     }
     let skin = settings.skin;
-    let bound = list
-        .travel
-        .filter(|_| !moved_otherwise)
-        .map(|t| t + travelled);
+    // a position moves by its step give or take the rounding of the sum: at most half an
+    // ulp a coordinate, under EPSILON times the largest coordinate in length, each step
+    let farthest = list.farthest;
+    let bound = list.travel.filter(|_| !moved_otherwise).map(|t| {
+        let reach = farthest + t + travelled;
+        t + travelled + steps as f64 * f64::EPSILON * reach
+    });
     let limit = skin * (1.0 - TRAVEL_MARGIN_OF_SKIN);
     if let Some(t) = bound
         && 2.0 * t < limit
@@ -345,6 +355,12 @@ pub fn rebuild_contacts(world: &mut World) {
     }
     list.rebuild_requested = false;
     list.travel = Some(0.0);
+    // a rare pass, on this thread: a parallel one would wake the workers for little
+    list.farthest = list
+        .reference
+        .iter()
+        .map(|p| p.abs().max_element())
+        .fold(0.0, f64::max);
     list.rebuilds += 1;
 }
 

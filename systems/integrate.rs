@@ -75,9 +75,9 @@ pub fn integrate_translation(
     let dt = time_step.dt;
     let g = gravity.0;
     let alpha = damping.0;
-    // the first bad row, the largest squared move and the largest coordinate (maxima:
-    // exact, so the grouping cannot change them)
-    let (bad, largest, farthest): (Option<usize>, f64, f64) = (
+    // the first bad row, and the largest squared move (max: exact, so the grouping cannot
+    // change it)
+    let (bad, largest): (Option<usize>, f64) = (
         pos.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
         vel.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
         force.par_chunks(ROWS_PER_TASK),
@@ -89,7 +89,7 @@ pub fn integrate_translation(
         .map(|(c, (p, v, f, m, motion))| {
             // no branch per ball for the check: all finite is the rule, the search the exception
             let mut finite = true;
-            let (mut largest, mut farthest) = (0.0_f64, 0.0_f64);
+            let mut largest = 0.0_f64;
             for k in 0..p.len() {
                 if motion[k] == BallMotion::Free {
                     let total = f[k].0 + m[k].0 * g;
@@ -98,31 +98,29 @@ pub fn integrate_translation(
                 let step = v[k].0 * dt;
                 p[k].0 += step;
                 largest = largest.max(step.length_squared());
-                farthest = farthest.max(p[k].0.abs().max_element());
                 finite &= all_finite(p[k].0, v[k].0);
             }
             if finite {
-                return (None, largest, farthest);
+                return (None, largest);
             }
             let bad = (0..p.len())
                 .find(|&k| !all_finite(p[k].0, v[k].0))
                 .map(|k| c * ROWS_PER_TASK + k);
-            (bad, largest, farthest)
+            (bad, largest)
         })
         .reduce(
-            || (None, 0.0, 0.0),
-            |(x, lx, fx), (y, ly, fy)| {
+            || (None, 0.0),
+            |(x, lx), (y, ly)| {
                 let bad = match (x, y) {
                     (Some(a), Some(b)) => Some(a.min(b)),
                     (a, b) => a.or(b),
                 };
-                (bad, lx.max(ly), fx.max(fy))
+                (bad, lx.max(ly))
             },
         );
     if let Some(mut travel) = travel {
-        // a position moves by its step give or take the rounding of the sum, at most half
-        // an ulp a coordinate: under EPSILON times the largest coordinate in length
-        travel.since_taken += largest.sqrt() + f64::EPSILON * farthest;
+        travel.since_taken += largest.sqrt();
+        travel.steps += 1;
     }
     if let Some(row) = bad {
         health.fail(

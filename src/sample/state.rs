@@ -615,6 +615,7 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
                 rebuilds: nb.rebuilds,
                 // not saved: the first check measures it
                 travel: None,
+                farthest: 0.0,
                 displacement_passes: 0,
             });
         }
