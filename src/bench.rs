@@ -141,17 +141,23 @@ fn count_contacts(sim: &mut Simulation) -> (usize, usize) {
 
 /// Neighbour-list rebuilds so far (0 before the broad phase exists).
 fn rebuilds(sim: &Simulation) -> u64 {
-    sim.world
-        .get_resource::<crate::systems::broadphase::NeighborList>()
-        .map_or(0, |l| l.rebuilds)
+    neighbor_count(sim, |l| l.rebuilds)
 }
 
 /// Displacement checks so far that made their pass over the balls (0 before the broad phase
 /// exists): the others knew from the balls' travel that no ball could be near the skin.
 fn displacement_passes(sim: &Simulation) -> u64 {
+    neighbor_count(sim, |l| l.displacement_passes)
+}
+
+/// A count the neighbour list keeps (0 before the broad phase exists).
+fn neighbor_count(
+    sim: &Simulation,
+    count: impl Fn(&crate::systems::broadphase::NeighborList) -> u64,
+) -> u64 {
     sim.world
         .get_resource::<crate::systems::broadphase::NeighborList>()
-        .map_or(0, |l| l.displacement_passes)
+        .map_or(0, count)
 }
 
 /// Times `steps` steps after `warmup`, then each hot system alone.

@@ -217,10 +217,12 @@ pub fn check_displacements(
         let reach = farthest + t + travelled;
         t + travelled + steps as f64 * f64::EPSILON * reach
     });
-    let limit = skin * (1.0 - TRAVEL_MARGIN_OF_SKIN);
+    // the one rule, for the exact distance against the skin and for the bound against it
+    // less the margin: no pair can have entered the skin unseen
+    let clear =
+        |ball_move: f64, limit: f64| 2.0 * ball_move < limit && ball_move + wall_move < limit;
     if let Some(t) = bound
-        && 2.0 * t < limit
-        && t + wall_move < limit
+        && clear(t, skin * (1.0 - TRAVEL_MARGIN_OF_SKIN))
     {
         list.travel = Some(t);
         return;
@@ -231,7 +233,7 @@ pub fn check_displacements(
         (position[i].0 - reference[i]).length_squared()
     })
     .sqrt();
-    if 2.0 * ball_move >= skin || ball_move + wall_move >= skin {
+    if !clear(ball_move, skin) {
         list.rebuild_requested = true;
     }
     list.travel = Some(ball_move);
