@@ -12,7 +12,9 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::geometry::{self, Kinematics, Separation};
-use super::lanes::{DVec3s, F64s, LANES, Mask};
+use super::lanes::{F64s, LANES, LaneMask, Lanes, each};
+#[cfg(target_arch = "x86_64")]
+use super::lanes_avx2;
 use super::model::{ContactModel, ContactModels};
 use super::stiffness::PairSize;
 use super::{compression_softening_bond, hooke_history, linear, linear_contact_bond, shear};
@@ -306,9 +308,10 @@ pub fn run_kernel(
     if let (ContactModel::HookeHistory(bb), ContactModel::HookeHistory(bw)) =
         (&models.ball_ball, &models.ball_wall)
     {
+        let avx2 = avx2_groups();
         match features.rotation {
-            false => hooke_kernel::<false>(balls, walls, (bb, bw), dt, columns, sums),
-            true => hooke_kernel::<true>(balls, walls, (bb, bw), dt, columns, sums),
+            false => hooke_kernel::<false>(balls, walls, (bb, bw), (dt, avx2), columns, sums),
+            true => hooke_kernel::<true>(balls, walls, (bb, bw), (dt, avx2), columns, sums),
         }
         return;
     }
@@ -467,25 +470,27 @@ type HookePair<'a> = (
 /// The kernel of a scene whose two groups both use the Hooke-history law (the peer scene):
 /// no dispatch on the model per contact, and the touching ball-ball contacts of a block go
 /// through the law [`LANES`] at a time ([`hooke_ball_group`]).
+///
+/// With `avx2` the groups run on AVX2 registers ([`avx2_groups`] says where they can).
 fn hooke_kernel<const ROTATION: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     params: HookePair,
-    dt: f64,
+    (dt, avx2): (f64, bool),
     columns: ContactColumns,
     sums: Option<RunSums>,
 ) {
     // a closure for each driver, the adding one always inlined, as in `kernel`
     match sums {
         None => for_each_block(columns, |ends, _, scratch, out| {
-            hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
+            hooke_block::<ROTATION>(balls, walls, params, dt, avx2, ends, scratch, out)
         }),
         Some(sums) => for_each_run_adding::<ROTATION>(
             columns,
             sums,
             #[inline(always)]
             |ends, _, scratch, out| {
-                hooke_block::<ROTATION>(balls, walls, params, dt, ends, scratch, out)
+                hooke_block::<ROTATION>(balls, walls, params, dt, avx2, ends, scratch, out)
             },
         ),
     }
@@ -495,11 +500,13 @@ fn hooke_kernel<const ROTATION: bool>(
 /// go one at a time through [`hooke_history_contact`], the function the general kernel
 /// sends its Hooke-history contacts to; the lanes give the same bits.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn hooke_block<const ROTATION: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     (ball_ball, ball_wall): HookePair,
     dt: f64,
+    avx2: bool,
     ends: &[ContactEnds],
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
@@ -520,11 +527,37 @@ fn hooke_block<const ROTATION: bool>(
     for group in groups.by_ref() {
         let mut rows = [0; LANES];
         rows.copy_from_slice(group);
-        hooke_ball_group::<ROTATION>(ball_ball, balls, dt, rows, ends, separations, &mut out);
+        let block = (ends, separations);
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: `avx2` is `lanes_avx2::available()` (`avx2_groups`)
+            unsafe {
+                lanes_avx2::hooke_ball_group::<ROTATION>(
+                    ball_ball, balls, dt, rows, block, &mut out,
+                )
+            };
+            continue;
+        }
+        hooke_ball_group::<F64s, ROTATION>(ball_ball, balls, dt, rows, block, &mut out);
     }
     for &i in groups.remainder() {
         let (e, g) = (ends[i], separations[i]);
         hooke_history_contact::<ROTATION>(ball_ball, balls, walls, dt, e, g, out.row(i));
+    }
+}
+
+/// Whether the Hooke kernel's groups of touching contacts run on AVX2 registers
+/// ([`lanes_avx2`]): on every x86-64 processor that has them. They give the bits of
+/// [`F64s`]; in the peer scene the kernel runs 23% fewer instructions with them
+/// (docs/performance.md, "Seventeenth session").
+fn avx2_groups() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        lanes_avx2::available()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -705,7 +738,7 @@ struct BlockScratch {
 }
 
 /// The output columns of one block's rows.
-struct BlockOutputs<'a> {
+pub(super) struct BlockOutputs<'a> {
     state: &'a mut [ContactState],
     reading: &'a mut [ContactReading],
     shear: &'a mut [ShearForce],
@@ -714,6 +747,17 @@ struct BlockOutputs<'a> {
 }
 
 impl BlockOutputs<'_> {
+    /// The columns' lengths.
+    #[inline(always)]
+    fn lengths(&self) -> [usize; 5] {
+        [
+            self.state.len(),
+            self.reading.len(),
+            self.shear.len(),
+            self.force.len(),
+            self.moments.len(),
+        ]
+    }
     /// The outputs of row `i` of the block.
     #[inline(always)]
     fn row(&mut self, i: usize) -> ContactOutputs<'_> {
@@ -974,68 +1018,108 @@ fn hooke_history_contact<const ROTATION: bool>(
     }
 }
 
-/// [`LANES`] touching ball-ball contacts of a block (`rows`) through the Hooke-history law
-/// at once: [`hooke_history_contact`] operation for operation, on lanes, so each contact
-/// gets its bits. The gathers from the ball columns and the scatters to the contact rows
-/// stay one contact at a time; the arithmetic between them runs on vector instructions.
+/// [`LANES`] touching ball-ball contacts of a block (`rows`, increasing) through the
+/// Hooke-history law at once: [`hooke_history_contact`] operation for operation, on the lanes
+/// `L`, so each contact gets its bits. The gathers from the ball columns and the scatters to
+/// the contact rows are `L`'s; the arithmetic between them runs on vector instructions.
+///
+/// The rows and balls are checked once for all the columns they index: a block's columns
+/// have its length, and the ball columns one length.
 #[inline(always)]
-fn hooke_ball_group<const ROTATION: bool>(
+pub(super) fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     p: &hooke_history::HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
     rows: [usize; LANES],
-    ends: &[ContactEnds],
-    separations: &[Separation],
+    (ends, separations): (&[ContactEnds], &[Separation]),
     out: &mut BlockOutputs,
 ) {
-    let a: [usize; LANES] = std::array::from_fn(|l| ends[rows[l]].a as usize);
-    let b: [usize; LANES] = std::array::from_fn(|l| ends[rows[l]].b as usize);
-    let n = DVec3s::from_fn(|l| separations[rows[l]].normal);
-    let overlap = F64s::from_fn(|l| separations[rows[l]].overlap);
-    let ra = F64s::from_fn(|l| balls.radius[a[l]].0);
-    let rb = F64s::from_fn(|l| balls.radius[b[l]].0);
-    let mut v =
-        DVec3s::from_fn(|l| balls.velocity[b[l]].0) - DVec3s::from_fn(|l| balls.velocity[a[l]].0);
+    let block = ends.len();
+    assert!(
+        separations.len() == block && out.lengths().iter().all(|&l| l == block),
+        "a block's columns have its rows"
+    );
+    assert!(
+        rows[0] < rows[1] && rows[1] < rows[2] && rows[2] < rows[3] && rows[3] < block,
+        "a group's rows increase inside its block"
+    );
+    let n_balls = balls.velocity.len();
+    assert!(
+        balls.angular_velocity.len() == n_balls
+            && balls.radius.len() == n_balls
+            && balls.mass.len() == n_balls,
+        "ball columns have one length"
+    );
+    // SAFETY (each `get_unchecked` on a row): every row is below `block`, checked above
+    let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });
+    let a = each(row_ends, |e| e.a as usize);
+    let b = each(row_ends, |e| e.b as usize);
+    assert!(
+        a.iter().chain(&b).fold(true, |ok, &i| ok & (i < n_balls)),
+        "a contact's balls are in the ball columns"
+    );
+    // SAFETY (each `get_unchecked` on a ball): every ball of `a` and `b` is below the length
+    // of every ball column, checked above
+    let velocity = |i: usize| unsafe { &balls.velocity.get_unchecked(i).0 };
+    let spin = |i: usize| unsafe { &balls.angular_velocity.get_unchecked(i).0 };
+    let radius = |i: usize| unsafe { balls.radius.get_unchecked(i).0 };
+    let mass = |i: usize| unsafe { balls.mass.get_unchecked(i).0 };
+    let separation = |i: usize| unsafe { separations.get_unchecked(i) };
+    let n = L::gather3(each(rows, |i| &separation(i).normal));
+    let overlap = L::from_fn(|l| separation(rows[l]).overlap);
+    let ra = L::from_fn(|l| radius(a[l]));
+    let rb = L::from_fn(|l| radius(b[l]));
+    let mut v = L::gather3(each(b, velocity)) - L::gather3(each(a, velocity));
     if ROTATION {
-        let wa = DVec3s::from_fn(|l| balls.angular_velocity[a[l]].0);
-        let wb = DVec3s::from_fn(|l| balls.angular_velocity[b[l]].0);
+        let (wa, wb) = (L::gather3(each(a, spin)), L::gather3(each(b, spin)));
         v = v - (ra * wa + rb * wb).cross(n);
     }
-    let ma = F64s::from_fn(|l| balls.mass[a[l]].0);
-    let mb = F64s::from_fn(|l| balls.mass[b[l]].0);
+    let ma = L::from_fn(|l| mass(a[l]));
+    let mb = L::from_fn(|l| mass(b[l]));
     // hooke_history::effective_mass, with its case of an infinite mass
-    let finite = Mask(std::array::from_fn(|l| {
-        if mb.0[l].is_finite() { !0 } else { 0 }
-    }));
-    let m_eff = finite.select(ma * mb / (ma + mb), ma);
-    let mut spring = DVec3s::from_fn(|l| out.shear[rows[l]].0);
+    let m_eff = mb.is_finite().select(ma * mb / (ma + mb), ma);
+    let mut spring = L::gather3(each(rows, |i| unsafe { &out.shear.get_unchecked(i).0 }));
     let f = hooke_history::force_lanes(p, &mut spring, overlap, n, v, m_eff, dt);
     let force = f.normal * n + f.tangential;
-    // moments only where the scene rotates
-    let moments = ROTATION.then(|| {
-        let torque = n.cross(f.tangential);
-        ((-ra) * torque, (-rb) * torque)
-    });
+    let (normal, overlap) = (f.normal.to_array(), overlap.to_array());
     for (l, &i) in rows.iter().enumerate() {
-        let state = &mut out.state[i];
+        let state = unsafe { out.state.get_unchecked_mut(i) };
         if f.sliding.get(l) {
             state.flags |= flags::SLIDING;
         } else {
             state.flags &= !flags::SLIDING;
         }
-        out.reading[i] = ContactReading {
-            normal_force: f.normal.0[l],
-            overlap: overlap.0[l],
+        *unsafe { out.reading.get_unchecked_mut(i) } = ContactReading {
+            normal_force: normal[l],
+            overlap: overlap[l],
         };
-        out.shear[i].0 = spring.get(l);
-        out.force[i].0 = force.get(l);
-        if let Some((on_a, on_b)) = &moments {
-            out.moments[i] = ContactMoments {
-                on_a: on_a.get(l),
-                on_b: on_b.get(l),
-            };
-        }
     }
+    // SAFETY (each `rows_of`): the rows increase inside the block, checked above
+    L::scatter3(spring, unsafe { rows_of(out.shear, rows, |r| &mut r.0) });
+    L::scatter3(force, unsafe { rows_of(out.force, rows, |r| &mut r.0) });
+    // moments only where the scene rotates
+    if ROTATION {
+        let torque = n.cross(f.tangential);
+        let (on_a, on_b) = ((-ra) * torque, (-rb) * torque);
+        L::scatter3(on_a, unsafe { rows_of(out.moments, rows, |m| &mut m.on_a) });
+        L::scatter3(on_b, unsafe { rows_of(out.moments, rows, |m| &mut m.on_b) });
+    }
+}
+
+/// A field of each of a group's rows of `column`.
+///
+/// # Safety
+/// `rows` increase strictly and lie in `column`, so that the references are to distinct
+/// elements.
+#[inline(always)]
+unsafe fn rows_of<T, F>(
+    column: &mut [T],
+    rows: [usize; LANES],
+    field: impl Fn(&mut T) -> &mut F,
+) -> [&mut F; LANES] {
+    let base = column.as_mut_ptr();
+    // SAFETY: see the function's contract
+    each(rows, |r| field(unsafe { &mut *base.add(r) }))
 }
 
 #[cfg(test)]
@@ -1123,15 +1207,11 @@ mod tests {
         steps_adding(s, rotation, general, viscous, None).0
     }
 
-    /// [`run`], whose second step adds its rows onto ball sums over `runs` if given; returns
-    /// the sums too (zero if not adding).
-    fn steps_adding(
-        s: &Scene,
-        rotation: bool,
-        general: bool,
-        viscous: bool,
-        runs: Option<&[BallRun]>,
-    ) -> (Outputs, Vec<Force>, Vec<Torque>) {
+    /// The scene's Hooke laws: ball-ball, and ball-wall with more friction.
+    fn hooke_laws() -> (
+        hooke_history::HookeHistoryParams,
+        hooke_history::HookeHistoryParams,
+    ) {
         let law = hooke_history::HookeHistoryParams {
             kn: 1e4,
             kt: 7e3,
@@ -1139,10 +1219,26 @@ mod tests {
             gamma_t: 2.5e4,
             friction: 0.3,
         };
-        let wall_law = hooke_history::HookeHistoryParams {
-            friction: 0.6,
-            ..law
-        };
+        (
+            law,
+            hooke_history::HookeHistoryParams {
+                friction: 0.6,
+                ..law
+            },
+        )
+    }
+
+    /// [`run`], whose second step adds its rows onto ball sums over `runs` if given; returns
+    /// the sums too (zero if not adding). The Hooke kernel's groups run on AVX2 registers
+    /// where the processor has them, as in a step.
+    fn steps_adding(
+        s: &Scene,
+        rotation: bool,
+        general: bool,
+        viscous: bool,
+        runs: Option<&[BallRun]>,
+    ) -> (Outputs, Vec<Force>, Vec<Torque>) {
+        let (law, wall_law) = hooke_laws();
         let models = ContactModels {
             ball_ball: ContactModel::HookeHistory(law),
             ball_wall: ContactModel::HookeHistory(wall_law),
@@ -1154,12 +1250,15 @@ mod tests {
         let (balls, walls) = bodies(s);
         let dt = 1e-7;
         let hooke = (&law, &wall_law);
+        let avx2 = avx2_groups();
         two_steps(s, runs, |columns, sums| {
             match (general, rotation, viscous) {
                 (false, false, _) => {
-                    hooke_kernel::<false>(&balls, &walls, hooke, dt, columns, sums)
+                    hooke_kernel::<false>(&balls, &walls, hooke, (dt, avx2), columns, sums)
                 }
-                (false, true, _) => hooke_kernel::<true>(&balls, &walls, hooke, dt, columns, sums),
+                (false, true, _) => {
+                    hooke_kernel::<true>(&balls, &walls, hooke, (dt, avx2), columns, sums)
+                }
                 (true, false, false) => {
                     kernel::<true, false, false>(&balls, &walls, &models, dt, columns, sums)
                 }
@@ -1518,6 +1617,53 @@ mod tests {
                     "rotation {rotation}, viscous {viscous}"
                 );
             }
+        }
+    }
+
+    /// The Hooke kernel's groups give the same bits on AVX2 registers as on `F64s`, in every
+    /// output column and every ball sum, with and without rotation; on a processor without
+    /// AVX2 only `F64s` run.
+    #[test]
+    fn hooke_groups_give_the_same_bits_on_avx2_registers_and_on_arrays() {
+        if !avx2_groups() {
+            eprintln!("no AVX2 on this processor: the kernel's groups run on F64s alone");
+            return;
+        }
+        let s = scene();
+        let (law, wall_law) = hooke_laws();
+        let (balls, walls) = bodies(&s);
+        let adj = build_adjacency_with(s.position.len(), &s.ends, &[], RunCut::Length(16));
+        for rotation in [false, true] {
+            let on = |avx2: bool| {
+                two_steps(&s, Some(&adj.runs), |columns, sums| {
+                    let params = ((&law, &wall_law), (1e-7, avx2));
+                    match rotation {
+                        false => {
+                            hooke_kernel::<false>(&balls, &walls, params.0, params.1, columns, sums)
+                        }
+                        true => {
+                            hooke_kernel::<true>(&balls, &walls, params.0, params.1, columns, sums)
+                        }
+                    }
+                })
+            };
+            let ((arrays, fa, ta), (registers, fr, tr)) = (on(false), on(true));
+            let sum_bits = |f: &[Force], t: &[Torque]| -> Vec<[u64; 3]> {
+                f.iter()
+                    .map(|x| x.0)
+                    .chain(t.iter().map(|x| x.0))
+                    .map(|v| v.to_array().map(f64::to_bits))
+                    .collect()
+            };
+            assert!(
+                bits(&arrays) == bits(&registers),
+                "rotation {rotation}: rows"
+            );
+            assert!(
+                sum_bits(&fa, &ta) == sum_bits(&fr, &tr),
+                "rotation {rotation}: sums"
+            );
+            assert!(fa.iter().any(|f| f.0 != DVec3::ZERO));
         }
     }
 }

@@ -23,7 +23,7 @@
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use super::lanes::{DVec3s, F64s, Mask};
+use super::lanes::{LaneMask, Lanes, Vec3s};
 
 /// Parameters of LAMMPS `gran/hooke/history kn kt gamma_n gamma_t xmu dampflag=1`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,29 +98,29 @@ pub fn force(
 
 /// What one evaluation of the law gives for a group of contacts.
 #[derive(Clone, Copy, Debug)]
-pub struct HookeHistoryForces {
+pub struct HookeHistoryForces<L: Lanes> {
     /// Signed normal forces.
-    pub normal: F64s,
+    pub normal: L,
     /// Tangential forces.
-    pub tangential: DVec3s,
+    pub tangential: Vec3s<L>,
     /// Where the Coulomb cap acted.
-    pub sliding: Mask,
+    pub sliding: L::Mask,
 }
 
-/// [`force`] for [`LANES`](super::lanes::LANES) touching contacts at once, operation for operation, so each
-/// contact gets the bits of [`force`]; its branches become selects, and the cap's square
-/// root and division run only when a contact of the group slides.
+/// [`force`] for [`LANES`](super::lanes::LANES) touching contacts at once, operation for
+/// operation, so each contact gets the bits of [`force`]; its branches become selects, and
+/// the cap's square root and division run only when a contact of the group slides.
 #[inline(always)]
-pub fn force_lanes(
+pub fn force_lanes<L: Lanes>(
     p: &HookeHistoryParams,
-    spring: &mut DVec3s,
-    overlap: F64s,
-    n: DVec3s,
-    relative_velocity: DVec3s,
-    m_eff: F64s,
+    spring: &mut Vec3s<L>,
+    overlap: L,
+    n: Vec3s<L>,
+    relative_velocity: Vec3s<L>,
+    m_eff: L,
     dt: f64,
-) -> HookeHistoryForces {
-    let splat = F64s::splat;
+) -> HookeHistoryForces<L> {
+    let splat = L::splat;
     let vn = relative_velocity.dot(n);
     let normal = splat(p.kn) * overlap - m_eff * splat(p.gamma_n) * vn;
     let vtr = relative_velocity - vn * n;
@@ -136,7 +136,7 @@ pub fn force_lanes(
         let capped = sliding.and(had_history);
         let scaled = (cap / mag2.sqrt()) * ft;
         s = capped.select3(scaled + dashpot, s);
-        ft = capped.select3(scaled, sliding.select3(DVec3s::ZERO, ft));
+        ft = capped.select3(scaled, sliding.select3(Vec3s::zero(), ft));
     }
     *spring = s;
     HookeHistoryForces {
@@ -157,7 +157,7 @@ pub fn effective_mass(m1: f64, m2: f64) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::super::lanes::LANES;
     use super::*;
 
@@ -280,6 +280,11 @@ mod tests {
     /// history (kt = 0 and no stored spring), capped and free, in any mix over the lanes.
     #[test]
     fn force_lanes_gives_the_bits_of_force() {
+        force_lanes_gives_the_bits_of_force_on::<super::super::lanes::F64s>();
+    }
+
+    /// [`force_lanes_gives_the_bits_of_force`] on the lanes `L`.
+    pub(in super::super) fn force_lanes_gives_the_bits_of_force_on<L: Lanes>() {
         let mut rng = crate::rng::SimRng::seeded(5);
         let v3 = |s: f64, rng: &mut crate::rng::SimRng| {
             DVec3::new(rng.range(-s, s), rng.range(-s, s), rng.range(-s, s))
@@ -301,20 +306,20 @@ mod tests {
             let v: [DVec3; LANES] = std::array::from_fn(|_| v3(0.5, &mut rng));
             let overlap: [f64; LANES] = std::array::from_fn(|_| rng.range(0.0, 2e-6));
             let m: [f64; LANES] = std::array::from_fn(|_| rng.range(1e-9, 5e-8));
-            let mut lanes_spring = DVec3s::from_fn(|l| spring[l]);
+            let mut lanes_spring = Vec3s::<L>::from_fn(|l| spring[l]);
             let f = force_lanes(
                 &p,
                 &mut lanes_spring,
-                F64s(overlap),
-                DVec3s::from_fn(|l| n[l]),
-                DVec3s::from_fn(|l| v[l]),
-                F64s(m),
+                L::from_fn(|l| overlap[l]),
+                Vec3s::from_fn(|l| n[l]),
+                Vec3s::from_fn(|l| v[l]),
+                L::from_fn(|l| m[l]),
                 1e-7,
             );
             for l in 0..LANES {
                 let mut s = spring[l];
                 let one = force(&p, &mut s, overlap[l], n[l], v[l], m[l], 1e-7);
-                assert_eq!(f.normal.0[l].to_bits(), one.normal.to_bits());
+                assert_eq!(f.normal.to_array()[l].to_bits(), one.normal.to_bits());
                 assert_eq!(
                     f.tangential.get(l).to_array().map(f64::to_bits),
                     one.tangential.to_array().map(f64::to_bits)

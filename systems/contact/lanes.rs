@@ -1,11 +1,12 @@
-//! Several contacts at once: `f64` lanes and 3-vectors of lanes for the force kernel.
+//! Several contacts at once: lanes of `f64` and 3-vectors of lanes for the force kernel.
 //!
 //! Each operation is one IEEE operation per lane, in the order the scalar code (glam's
 //! `DVec3`) performs it, and Rust never fuses a multiply and an add on its own. So a law
-//! written on lanes gives each contact the bits of the scalar law, while the compiler packs
-//! the lanes into vector instructions. In the Hooke kernel that cut the force time by a
-//! tenth although callgrind counts 2% more instructions: four contacts' chains of dependent
-//! operations run side by side (docs/performance.md, "Sixth session").
+//! written on lanes gives each contact the bits of the scalar law, whatever holds the lanes.
+//! [`F64s`] keeps them in an array and leaves the packing into vector registers to the
+//! compiler; in the Hooke kernel that cut the force time by a tenth although callgrind counts
+//! 2% more instructions: four contacts' chains of dependent operations run side by side
+//! (docs/performance.md, "Sixth session"). `lanes_avx2` keeps them in AVX2 registers.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -14,103 +15,188 @@ use glam::DVec3;
 /// Contacts per group.
 pub const LANES: usize = 4;
 
-/// One `f64` per contact.
+/// `f` on each of a group's values, written out: `array::map` is generic code that, called
+/// inside a function compiled for AVX2 (`lanes_avx2`), was not inlined into it.
+#[inline(always)]
+pub fn each<T, U>([a, b, c, d]: [T; LANES], mut f: impl FnMut(T) -> U) -> [U; LANES] {
+    [f(a), f(b), f(c), f(d)]
+}
+
+/// A set of [`LANES`] `f64` lanes, as the laws on lanes need it: each operation is the IEEE
+/// operation on each lane.
+pub trait Lanes:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + Mul<Vec3s<Self>, Output = Vec3s<Self>>
+{
+    /// One condition per lane.
+    type Mask: LaneMask<Self>;
+    /// The same value in every lane.
+    fn splat(v: f64) -> Self;
+    /// Lane `l` from `f(l)`: a gather.
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self;
+    /// The lanes in order: a scatter.
+    fn to_array(self) -> [f64; LANES];
+    /// Square root of each lane.
+    fn sqrt(self) -> Self;
+    /// Absolute value of each lane (the sign bit cleared, as `f64::abs`).
+    fn abs(self) -> Self;
+    /// Where `self > rhs` (false for NaN).
+    fn gt(self, rhs: Self) -> Self::Mask;
+    /// Where `self != rhs` (IEEE: true for NaN, `-0.0 == 0.0`).
+    fn ne(self, rhs: Self) -> Self::Mask;
+    /// Where the lane is finite (`f64::is_finite`).
+    fn is_finite(self) -> Self::Mask;
+    /// Lane `l` from `v[l]`: the gather of a 3-vector column.
+    #[inline(always)]
+    fn gather3(v: [&DVec3; LANES]) -> Vec3s<Self> {
+        Vec3s {
+            x: Self::from_fn(|l| v[l].x),
+            y: Self::from_fn(|l| v[l].y),
+            z: Self::from_fn(|l| v[l].z),
+        }
+    }
+    /// `v`'s lane `l` into `out[l]`: the scatter to a 3-vector column.
+    #[inline(always)]
+    fn scatter3(v: Vec3s<Self>, out: [&mut DVec3; LANES]) {
+        let (x, y, z) = (v.x.to_array(), v.y.to_array(), v.z.to_array());
+        for (l, o) in out.into_iter().enumerate() {
+            *o = DVec3::new(x[l], y[l], z[l]);
+        }
+    }
+}
+
+/// One condition per lane of `L`.
+pub trait LaneMask<L>: Copy {
+    /// Lane `l`'s condition in bit `l`.
+    fn bits(self) -> u32;
+    /// Set where both are.
+    fn and(self, rhs: Self) -> Self;
+    /// Set where either is.
+    fn or(self, rhs: Self) -> Self;
+    /// `yes` where set, `no` elsewhere, bit for bit.
+    fn select(self, yes: L, no: L) -> L;
+    /// Whether any lane is set.
+    #[inline(always)]
+    fn any(self) -> bool {
+        self.bits() != 0
+    }
+    /// Lane `l` as a bool.
+    #[inline(always)]
+    fn get(self, l: usize) -> bool {
+        self.bits() >> l & 1 != 0
+    }
+    /// [`LaneMask::select`] on each component.
+    #[inline(always)]
+    fn select3(self, yes: Vec3s<L>, no: Vec3s<L>) -> Vec3s<L> {
+        Vec3s {
+            x: self.select(yes.x, no.x),
+            y: self.select(yes.y, no.y),
+            z: self.select(yes.z, no.z),
+        }
+    }
+}
+
+/// One `f64` per contact, in an array.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct F64s(pub [f64; LANES]);
 
-/// One condition per contact, all bits set where true, so a select is three bit operations.
+/// One condition per contact of [`F64s`], all bits set where true, so a select is three bit
+/// operations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Mask(pub [u64; LANES]);
 
-/// One 3-vector per contact, stored as three lanes (x, y, z).
+/// One 3-vector per contact, stored as three sets of lanes (x, y, z).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DVec3s {
+pub struct Vec3s<L> {
     /// x components.
-    pub x: F64s,
+    pub x: L,
     /// y components.
-    pub y: F64s,
+    pub y: L,
     /// z components.
-    pub z: F64s,
+    pub z: L,
 }
+
+/// [`Vec3s`] on [`F64s`].
+pub type DVec3s = Vec3s<F64s>;
 
 #[inline(always)]
 fn lanes(f: impl FnMut(usize) -> f64) -> F64s {
     F64s(std::array::from_fn(f))
 }
 
-impl F64s {
-    /// The same value in every lane.
+#[inline(always)]
+fn mask(f: impl FnMut(usize) -> bool) -> Mask {
+    let mut f = f;
+    Mask(std::array::from_fn(|l| if f(l) { !0 } else { 0 }))
+}
+
+impl Lanes for F64s {
+    type Mask = Mask;
     #[inline(always)]
-    pub fn splat(v: f64) -> Self {
+    fn splat(v: f64) -> Self {
         Self([v; LANES])
     }
-    /// Lane `l` from `f(l)`.
     #[inline(always)]
-    pub fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
+    fn from_fn(f: impl FnMut(usize) -> f64) -> Self {
         lanes(f)
     }
-    /// Square root of each lane.
     #[inline(always)]
-    pub fn sqrt(self) -> Self {
+    fn to_array(self) -> [f64; LANES] {
+        self.0
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
         lanes(|l| self.0[l].sqrt())
     }
-    /// Absolute value of each lane.
     #[inline(always)]
-    pub fn abs(self) -> Self {
+    fn abs(self) -> Self {
         lanes(|l| self.0[l].abs())
     }
-    /// Where `self > rhs`.
     #[inline(always)]
-    pub fn gt(self, rhs: Self) -> Mask {
-        Mask(std::array::from_fn(|l| {
-            if self.0[l] > rhs.0[l] { !0 } else { 0 }
-        }))
+    fn gt(self, rhs: Self) -> Mask {
+        mask(|l| self.0[l] > rhs.0[l])
     }
-    /// Where `self != rhs` (IEEE: `-0.0 == 0.0`).
     #[inline(always)]
-    pub fn ne(self, rhs: Self) -> Mask {
-        Mask(std::array::from_fn(|l| {
-            if self.0[l] != rhs.0[l] { !0 } else { 0 }
-        }))
+    fn ne(self, rhs: Self) -> Mask {
+        mask(|l| self.0[l] != rhs.0[l])
+    }
+    #[inline(always)]
+    fn is_finite(self) -> Mask {
+        mask(|l| self.0[l].is_finite())
     }
 }
 
-impl Mask {
-    /// Whether any lane is set.
+impl LaneMask<F64s> for Mask {
     #[inline(always)]
-    pub fn any(self) -> bool {
+    fn bits(self) -> u32 {
+        (0..LANES).fold(0, |acc, l| acc | (((self.0[l] != 0) as u32) << l))
+    }
+    #[inline(always)]
+    fn any(self) -> bool {
         self.0.iter().fold(0, |acc, m| acc | m) != 0
     }
-    /// Lane `l` as a bool.
     #[inline(always)]
-    pub fn get(self, l: usize) -> bool {
+    fn get(self, l: usize) -> bool {
         self.0[l] != 0
     }
-    /// Set where both are.
     #[inline(always)]
-    pub fn and(self, rhs: Self) -> Self {
+    fn and(self, rhs: Self) -> Self {
         Self(std::array::from_fn(|l| self.0[l] & rhs.0[l]))
     }
-    /// Set where either is.
     #[inline(always)]
-    pub fn or(self, rhs: Self) -> Self {
+    fn or(self, rhs: Self) -> Self {
         Self(std::array::from_fn(|l| self.0[l] | rhs.0[l]))
     }
-    /// `yes` where set, `no` elsewhere, bit for bit.
     #[inline(always)]
-    pub fn select(self, yes: F64s, no: F64s) -> F64s {
+    fn select(self, yes: F64s, no: F64s) -> F64s {
         lanes(|l| {
             f64::from_bits((yes.0[l].to_bits() & self.0[l]) | (no.0[l].to_bits() & !self.0[l]))
         })
-    }
-    /// [`Mask::select`] on each component.
-    #[inline(always)]
-    pub fn select3(self, yes: DVec3s, no: DVec3s) -> DVec3s {
-        DVec3s {
-            x: self.select(yes.x, no.x),
-            y: self.select(yes.y, no.y),
-            z: self.select(yes.z, no.z),
-        }
     }
 }
 
@@ -138,36 +224,58 @@ impl Neg for F64s {
     }
 }
 
-impl DVec3s {
+/// `f64 * DVec3` per lane: each component times the lane's scalar.
+impl Mul<DVec3s> for F64s {
+    type Output = DVec3s;
+    #[inline(always)]
+    fn mul(self, rhs: DVec3s) -> DVec3s {
+        rhs.scaled(self)
+    }
+}
+
+impl<L: Lanes> Vec3s<L> {
     /// Zero in every lane.
-    pub const ZERO: Self = Self {
-        x: F64s([0.0; LANES]),
-        y: F64s([0.0; LANES]),
-        z: F64s([0.0; LANES]),
-    };
-    /// Lane `l` from `f(l)`: the gather from the columns.
+    #[inline(always)]
+    pub fn zero() -> Self {
+        let zero = L::splat(0.0);
+        Self {
+            x: zero,
+            y: zero,
+            z: zero,
+        }
+    }
+    /// Lane `l` from `f(l)`.
     #[inline(always)]
     pub fn from_fn(mut f: impl FnMut(usize) -> DVec3) -> Self {
         let v: [DVec3; LANES] = std::array::from_fn(&mut f);
-        Self {
-            x: lanes(|l| v[l].x),
-            y: lanes(|l| v[l].y),
-            z: lanes(|l| v[l].z),
-        }
+        L::gather3(std::array::from_fn(|l| &v[l]))
     }
-    /// Lane `l` as a `DVec3`: the scatter to the columns.
+    /// Lane `l` as a `DVec3`.
     #[inline(always)]
     pub fn get(&self, l: usize) -> DVec3 {
-        DVec3::new(self.x.0[l], self.y.0[l], self.z.0[l])
+        DVec3::new(
+            self.x.to_array()[l],
+            self.y.to_array()[l],
+            self.z.to_array()[l],
+        )
+    }
+    /// `s * self`, the lane's scalar times each component, as `f64 * DVec3`.
+    #[inline(always)]
+    pub fn scaled(self, s: L) -> Self {
+        Self {
+            x: s * self.x,
+            y: s * self.y,
+            z: s * self.z,
+        }
     }
     /// `DVec3::dot`: `(x x') + (y y') + (z z')`.
     #[inline(always)]
-    pub fn dot(self, rhs: Self) -> F64s {
+    pub fn dot(self, rhs: Self) -> L {
         (self.x * rhs.x) + (self.y * rhs.y) + (self.z * rhs.z)
     }
     /// `DVec3::length_squared`.
     #[inline(always)]
-    pub fn length_squared(self) -> F64s {
+    pub fn length_squared(self) -> L {
         self.dot(self)
     }
     /// `DVec3::cross`, term for term.
@@ -181,13 +289,13 @@ impl DVec3s {
     }
     /// Where the vector is not zero (`DVec3 != DVec3::ZERO`).
     #[inline(always)]
-    pub fn ne_zero(self) -> Mask {
-        let zero = F64s::splat(0.0);
+    pub fn ne_zero(self) -> L::Mask {
+        let zero = L::splat(0.0);
         self.x.ne(zero).or(self.y.ne(zero)).or(self.z.ne(zero))
     }
 }
 
-impl Add for DVec3s {
+impl<L: Lanes> Add for Vec3s<L> {
     type Output = Self;
     #[inline(always)]
     fn add(self, rhs: Self) -> Self {
@@ -199,7 +307,7 @@ impl Add for DVec3s {
     }
 }
 
-impl Sub for DVec3s {
+impl<L: Lanes> Sub for Vec3s<L> {
     type Output = Self;
     #[inline(always)]
     fn sub(self, rhs: Self) -> Self {
@@ -211,21 +319,8 @@ impl Sub for DVec3s {
     }
 }
 
-/// `f64 * DVec3` per lane: each component times the lane's scalar.
-impl Mul<DVec3s> for F64s {
-    type Output = DVec3s;
-    #[inline(always)]
-    fn mul(self, rhs: DVec3s) -> DVec3s {
-        DVec3s {
-            x: self * rhs.x,
-            y: self * rhs.y,
-            z: self * rhs.z,
-        }
-    }
-}
-
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::rng::SimRng;
 
@@ -237,43 +332,63 @@ mod tests {
         )
     }
 
-    /// Every operation gives each lane the bits of glam's scalar operation.
-    #[test]
-    fn lanes_give_the_bits_of_dvec3() {
+    /// Every operation of `L` gives each lane the bits of glam's scalar operation.
+    pub(in super::super) fn lanes_give_the_bits_of_dvec3_on<L: Lanes>() {
         let mut rng = SimRng::seeded(11);
         for _ in 0..200 {
             let a: [DVec3; LANES] = std::array::from_fn(|_| v3(&mut rng));
             let b: [DVec3; LANES] = std::array::from_fn(|_| v3(&mut rng));
             let s: [f64; LANES] = std::array::from_fn(|_| rng.range(-2.0, 2.0));
             let (va, vb, vs) = (
-                DVec3s::from_fn(|l| a[l]),
-                DVec3s::from_fn(|l| b[l]),
-                F64s(s),
+                Vec3s::<L>::from_fn(|l| a[l]),
+                Vec3s::<L>::from_fn(|l| b[l]),
+                L::from_fn(|l| s[l]),
             );
-            let dot = va.dot(vb);
+            let dot = va.dot(vb).to_array();
             let cross = va.cross(vb);
             let scaled = vs * va - vb + va;
-            let q = vs.abs().sqrt() / va.x;
-            let pick = vs.gt(F64s::splat(0.0)).select3(va, vb);
+            let q = (vs.abs().sqrt() / va.x).to_array();
+            let pick = vs.gt(L::splat(0.0)).select3(va, vb);
+            let finite = (vs / L::splat(0.0)).is_finite().bits();
+            let mut out = [DVec3::ZERO; LANES];
+            let [o0, o1, o2, o3] = &mut out;
+            L::scatter3(cross, [o0, o1, o2, o3]);
             for l in 0..LANES {
-                assert_eq!(dot.0[l].to_bits(), a[l].dot(b[l]).to_bits());
+                assert_eq!(dot[l].to_bits(), a[l].dot(b[l]).to_bits());
                 assert_eq!(cross.get(l), a[l].cross(b[l]));
+                assert_eq!(out[l], a[l].cross(b[l]));
                 assert_eq!(scaled.get(l), s[l] * a[l] - b[l] + a[l]);
-                assert_eq!(q.0[l].to_bits(), (s[l].abs().sqrt() / a[l].x).to_bits());
+                assert_eq!(q[l].to_bits(), (s[l].abs().sqrt() / a[l].x).to_bits());
                 assert_eq!(pick.get(l), if s[l] > 0.0 { a[l] } else { b[l] });
+                assert_eq!(finite >> l & 1 != 0, (s[l] / 0.0).is_finite());
             }
+            assert_eq!(finite, 0);
         }
-        let z = DVec3s::from_fn(|l| {
+        let z = Vec3s::<L>::from_fn(|l| {
             if l == 1 {
                 DVec3::new(0.0, -0.0, 1e-300)
             } else {
                 DVec3::new(-0.0, 0.0, 0.0)
             }
         });
+        assert_eq!(z.ne_zero().bits(), 0b0010);
+        assert!(z.ne_zero().any() && z.ne_zero().get(1) && !z.ne_zero().get(0));
+        let nan = L::from_fn(|l| if l == 2 { f64::NAN } else { 1.0 });
+        assert_eq!(nan.ne(nan).bits(), 0b0100);
+        assert_eq!(nan.gt(L::splat(0.0)).bits(), 0b1011);
+        assert_eq!(nan.is_finite().bits(), 0b1011);
         assert_eq!(
-            z.ne_zero(),
-            Mask(std::array::from_fn(|l| if l == 1 { !0 } else { 0 }))
+            (-L::splat(0.0)).to_array()[0].to_bits(),
+            (-0.0f64).to_bits()
         );
-        assert!(z.ne_zero().any() && !Mask([0; LANES]).any());
+        assert_eq!(
+            L::splat(-0.0).abs().to_array()[3].to_bits(),
+            0.0f64.to_bits()
+        );
+    }
+
+    #[test]
+    fn lanes_give_the_bits_of_dvec3() {
+        lanes_give_the_bits_of_dvec3_on::<F64s>();
     }
 }
