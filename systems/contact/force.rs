@@ -564,7 +564,8 @@ fn avx2_groups() -> bool {
 /// The separations of a block's rows, in one short loop: the square roots and divisions of
 /// many contacts are in flight together. In one loop with the law, a contact's long
 /// instruction chain kept the processor waiting on them one contact at a time
-/// (docs/performance.md, "Fifth session").
+/// (docs/performance.md, "Fifth session"). On AVX2 registers where the processor has them
+/// ([`avx2_groups`]), four ball-ball rows at a time.
 #[inline(always)]
 fn block_separations<'b>(
     balls: &BallColumns,
@@ -573,10 +574,76 @@ fn block_separations<'b>(
     buffer: &'b mut [Separation; BLOCK],
 ) -> &'b [Separation] {
     let separations = &mut buffer[..ends.len()];
+    #[cfg(target_arch = "x86_64")]
+    if avx2_groups() {
+        // SAFETY: `avx2_groups` is `lanes_avx2::available()`
+        unsafe { lanes_avx2::separations(balls, walls, ends, separations) };
+        return separations;
+    }
     for (g, e) in separations.iter_mut().zip(ends) {
         *g = separation(balls, walls, *e);
     }
     separations
+}
+
+/// [`separation`] of every row of `ends` into `out`, the rows of each four that are all
+/// ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one at a
+/// time: the same bits.
+#[inline(always)]
+pub(super) fn separations_on<L: Lanes>(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    ends: &[ContactEnds],
+    out: &mut [Separation],
+) {
+    assert!(out.len() == ends.len(), "a separation for each row");
+    let n_balls = balls.position.len();
+    assert!(
+        balls.radius.len() == n_balls,
+        "ball columns have one length"
+    );
+    let mut fours = ends.chunks_exact(LANES);
+    let mut outs = out.chunks_exact_mut(LANES);
+    for (four, out) in fours.by_ref().zip(outs.by_ref()) {
+        let four: [ContactEnds; LANES] = [four[0], four[1], four[2], four[3]];
+        let in_balls = four.iter().fold(true, |ok, e| {
+            ok & !e.is_wall() & ((e.a as usize) < n_balls) & ((e.b as usize) < n_balls)
+        });
+        if !in_balls {
+            for (g, e) in out.iter_mut().zip(four) {
+                *g = separation(balls, walls, e);
+            }
+            continue;
+        }
+        // SAFETY: every ball of the four rows is below `n_balls`, the length of both columns
+        let position = |i: u32| unsafe { &balls.position.get_unchecked(i as usize).0 };
+        let radius = |i: u32| unsafe { balls.radius.get_unchecked(i as usize).0 };
+        let (normal, overlap) = geometry::ball_ball_separations(
+            L::gather3(each(four, |e| position(e.a))),
+            L::gather3(each(four, |e| position(e.b))),
+            L::from_fn(|l| radius(four[l].a)),
+            L::from_fn(|l| radius(four[l].b)),
+        );
+        let [o0, o1, o2, o3] = out else {
+            unreachable!("chunks of four")
+        };
+        L::scatter3(
+            normal,
+            [
+                &mut o0.normal,
+                &mut o1.normal,
+                &mut o2.normal,
+                &mut o3.normal,
+            ],
+        );
+        let overlap = overlap.to_array();
+        for (g, v) in [o0, o1, o2, o3].into_iter().zip(overlap) {
+            g.overlap = v;
+        }
+    }
+    for (g, e) in outs.into_remainder().iter_mut().zip(fours.remainder()) {
+        *g = separation(balls, walls, *e);
+    }
 }
 
 /// A contact's normal and overlap; a wall without a snapshot (removed) is infinitely far.
@@ -1665,5 +1732,62 @@ mod tests {
             );
             assert!(fa.iter().any(|f| f.0 != DVec3::ZERO));
         }
+    }
+
+    /// The separations on AVX2 registers give each row the bits of [`separation`]: over
+    /// ball-ball rows, floors, a removed wall, coincident centres and a centre gone NaN, with
+    /// the groups of four starting at each offset.
+    #[test]
+    fn separations_on_avx2_registers_give_the_bits_of_one_row_at_a_time() {
+        if !avx2_groups() {
+            eprintln!("no AVX2 on this processor: the separations run one row at a time");
+            return;
+        }
+        let mut s = scene();
+        s.position[1] = s.position[0];
+        s.position[9].0.y = f64::NAN;
+        let (balls, walls) = bodies(&s);
+        let seps = |ends: &[ContactEnds]| {
+            let mut out = vec![Separation::default(); ends.len()];
+            // SAFETY: `avx2_groups` said the processor has AVX2
+            unsafe { lanes_avx2::separations(&balls, &walls, ends, &mut out) };
+            out
+        };
+        let sep_bits =
+            |g: &Separation| (g.normal.to_array().map(f64::to_bits), g.overlap.to_bits());
+        // longer lists than the scene's, so that many fours are all ball-ball
+        let n = s.position.len() as u32;
+        let mut table = Vec::new();
+        for a in 0..n {
+            table.extend((a + 1..(a + 6).min(n)).map(|b| ContactEnds { a, b }));
+            if a % 7 == 0 {
+                table.push(ContactEnds { a, b: WALL_BIT | 1 });
+            }
+            if a % 11 == 0 {
+                table.push(ContactEnds { a, b: WALL_BIT });
+            }
+        }
+        let mut in_fours = 0;
+        for start in 0..LANES {
+            let ends = &table[start..];
+            for (row, (g, e)) in seps(ends).iter().zip(ends).enumerate() {
+                let one = separation(&balls, &walls, *e);
+                assert_eq!(
+                    sep_bits(g),
+                    sep_bits(&one),
+                    "offset {start}, row {row}: {e:?}"
+                );
+            }
+            in_fours += ends
+                .chunks_exact(LANES)
+                .filter(|four| four.iter().all(|e| !e.is_wall()))
+                .count();
+        }
+        assert!(in_fours > 10, "{in_fours}");
+        let coincident = separation(&balls, &walls, ContactEnds { a: 0, b: 1 });
+        assert_eq!(
+            (coincident.normal, coincident.overlap),
+            (DVec3::Z, s.radius[0].0 + s.radius[1].0)
+        );
     }
 }

@@ -4,6 +4,8 @@
 
 use glam::DVec3;
 
+use super::lanes::{LaneMask, Lanes, Vec3s};
+
 use crate::components::WallPlane;
 
 /// Geometry of one contact in the current step.
@@ -47,6 +49,31 @@ pub fn ball_ball_separation(xa: DVec3, xb: DVec3, ra: f64, rb: f64) -> Separatio
         normal,
         overlap: ra + rb - dist,
     }
+}
+
+/// [`ball_ball_separation`] of [`LANES`](super::lanes::LANES) pairs at once, operation for
+/// operation, so each pair gets its bits: the normals and the overlaps.
+#[inline(always)]
+pub fn ball_ball_separations<L: Lanes>(xa: Vec3s<L>, xb: Vec3s<L>, ra: L, rb: L) -> (Vec3s<L>, L) {
+    let d = xb - xa;
+    let dist2 = d.length_squared();
+    let apart = dist2.gt(L::splat(0.0));
+    let root = dist2.sqrt();
+    let z = Vec3s {
+        x: L::splat(0.0),
+        y: L::splat(0.0),
+        z: L::splat(1.0),
+    };
+    let normal = apart.select3(
+        Vec3s {
+            x: d.x / root,
+            y: d.y / root,
+            z: d.z / root,
+        },
+        z,
+    );
+    let dist = apart.select(root, L::splat(0.0));
+    (normal, ra + rb - dist)
 }
 
 /// Separation of a ball from a planar wall.

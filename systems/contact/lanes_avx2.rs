@@ -16,7 +16,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec3;
 
-use super::force::{BallColumns, BlockOutputs};
+use super::force::{BallColumns, BlockOutputs, WallSnapshot};
 use super::geometry::Separation;
 use super::hooke_history::HookeHistoryParams;
 use super::lanes::{LaneMask, Lanes, Vec3s, each};
@@ -41,6 +41,20 @@ pub(super) unsafe fn hooke_ball_group<const ROTATION: bool>(
     out: &mut BlockOutputs,
 ) {
     super::force::hooke_ball_group::<Avx2, ROTATION>(p, balls, dt, rows, block, out);
+}
+
+/// [`super::force::separations_on`] on AVX2 registers.
+///
+/// # Safety
+/// The processor must have AVX2 ([`available`]).
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn separations(
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    ends: &[ContactEnds],
+    out: &mut [Separation],
+) {
+    super::force::separations_on::<Avx2>(balls, walls, ends, out);
 }
 
 /// Four `f64` lanes in one register.
