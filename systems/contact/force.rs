@@ -416,7 +416,8 @@ fn linear_normal_block(
     scratch: &mut BlockScratch,
     out: BlockOutputs,
 ) {
-    let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+    let separations =
+        block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, g) in separations.iter().enumerate() {
         let apart = g.overlap < 0.0;
         let fn_ = linear::normal_force(stiffness[i].kn, g.overlap);
@@ -446,7 +447,8 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) {
-    let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+    let separations =
+        block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
         contact::<SHEAR, ROTATION, VISCOUS>(
             balls,
@@ -476,7 +478,7 @@ fn hooke_kernel<const ROTATION: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     params: HookePair,
-    (dt, avx2): (f64, bool),
+    (dt, avx2): (f64, Avx2),
     columns: ContactColumns,
     sums: Option<RunSums>,
 ) {
@@ -506,12 +508,12 @@ fn hooke_block<const ROTATION: bool>(
     walls: &[Option<WallSnapshot>],
     (ball_ball, ball_wall): HookePair,
     dt: f64,
-    avx2: bool,
+    avx2: Avx2,
     ends: &[ContactEnds],
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) {
-    let separations = block_separations(balls, walls, ends, &mut scratch.separations);
+    let separations = block_separations(balls, walls, ends, &mut scratch.separations, avx2);
     let touching = &mut scratch.touching;
     let mut count = 0;
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
@@ -529,13 +531,10 @@ fn hooke_block<const ROTATION: bool>(
         rows.copy_from_slice(group);
         let block = (ends, separations);
         #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            // SAFETY: `avx2` is `lanes_avx2::available()` (`avx2_groups`)
-            unsafe {
-                lanes_avx2::hooke_ball_group::<ROTATION>(
-                    ball_ball, balls, dt, rows, block, &mut out,
-                )
-            };
+        if let Some(avx2) = avx2 {
+            lanes_avx2::hooke_ball_group::<ROTATION>(
+                avx2, ball_ball, balls, dt, rows, block, &mut out,
+            );
             continue;
         }
         hooke_ball_group::<F64s, ROTATION>(ball_ball, balls, dt, rows, block, &mut out);
@@ -546,40 +545,49 @@ fn hooke_block<const ROTATION: bool>(
     }
 }
 
-/// Whether the Hooke kernel's groups of touching contacts run on AVX2 registers
-/// ([`lanes_avx2`]): on every x86-64 processor that has them. They give the bits of
-/// [`F64s`]; in the peer scene the kernel runs 23% fewer instructions with them
-/// (docs/performance.md, "Seventeenth session").
-fn avx2_groups() -> bool {
+/// The proof that the kernel's lanes can run on AVX2 registers ([`lanes_avx2`]), or none.
+#[cfg(target_arch = "x86_64")]
+type Avx2 = Option<lanes_avx2::Detected>;
+/// No AVX2 registers off x86-64.
+#[cfg(not(target_arch = "x86_64"))]
+type Avx2 = Option<std::convert::Infallible>;
+
+/// Whether the kernel's lanes run on AVX2 registers ([`lanes_avx2`]): on every x86-64
+/// processor that has them. They give the bits of [`F64s`] and of one row at a time; in the
+/// peer scene the kernel runs 31.5% fewer instructions with them (docs/performance.md,
+/// "Seventeenth session").
+fn avx2_groups() -> Avx2 {
     #[cfg(target_arch = "x86_64")]
     {
-        lanes_avx2::available()
+        lanes_avx2::detect()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        false
+        None
     }
 }
 
 /// The separations of a block's rows, in one short loop: the square roots and divisions of
 /// many contacts are in flight together. In one loop with the law, a contact's long
 /// instruction chain kept the processor waiting on them one contact at a time
-/// (docs/performance.md, "Fifth session"). On AVX2 registers where the processor has them
-/// ([`avx2_groups`]), four ball-ball rows at a time.
+/// (docs/performance.md, "Fifth session"). With `avx2` ([`avx2_groups`]), four ball-ball
+/// rows at a time on AVX2 registers.
 #[inline(always)]
 fn block_separations<'b>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     buffer: &'b mut [Separation; BLOCK],
+    avx2: Avx2,
 ) -> &'b [Separation] {
     let separations = &mut buffer[..ends.len()];
     #[cfg(target_arch = "x86_64")]
-    if avx2_groups() {
-        // SAFETY: `avx2_groups` is `lanes_avx2::available()`
-        unsafe { lanes_avx2::separations(balls, walls, ends, separations) };
+    if let Some(avx2) = avx2 {
+        lanes_avx2::separations(avx2, balls, walls, ends, separations);
         return separations;
     }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = avx2;
     for (g, e) in separations.iter_mut().zip(ends) {
         *g = separation(balls, walls, *e);
     }
@@ -589,6 +597,7 @@ fn block_separations<'b>(
 /// [`separation`] of every row of `ends` into `out`, the rows of each four that are all
 /// ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one at a
 /// time: the same bits.
+#[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) fn separations_on<L: Lanes>(
     balls: &BallColumns,
@@ -1692,16 +1701,16 @@ mod tests {
     /// AVX2 only `F64s` run.
     #[test]
     fn hooke_groups_give_the_same_bits_on_avx2_registers_and_on_arrays() {
-        if !avx2_groups() {
+        let Some(avx2) = avx2_groups() else {
             eprintln!("no AVX2 on this processor: the kernel's groups run on F64s alone");
             return;
-        }
+        };
         let s = scene();
         let (law, wall_law) = hooke_laws();
         let (balls, walls) = bodies(&s);
         let adj = build_adjacency_with(s.position.len(), &s.ends, &[], RunCut::Length(16));
         for rotation in [false, true] {
-            let on = |avx2: bool| {
+            let on = |avx2: Avx2| {
                 two_steps(&s, Some(&adj.runs), |columns, sums| {
                     let params = ((&law, &wall_law), (1e-7, avx2));
                     match rotation {
@@ -1714,7 +1723,7 @@ mod tests {
                     }
                 })
             };
-            let ((arrays, fa, ta), (registers, fr, tr)) = (on(false), on(true));
+            let ((arrays, fa, ta), (registers, fr, tr)) = (on(None), on(Some(avx2)));
             let sum_bits = |f: &[Force], t: &[Torque]| -> Vec<[u64; 3]> {
                 f.iter()
                     .map(|x| x.0)
@@ -1738,19 +1747,19 @@ mod tests {
     /// ball-ball rows, floors, a removed wall, coincident centres and a centre gone NaN, with
     /// the groups of four starting at each offset.
     #[test]
+    #[cfg(target_arch = "x86_64")]
     fn separations_on_avx2_registers_give_the_bits_of_one_row_at_a_time() {
-        if !avx2_groups() {
+        let Some(avx2) = avx2_groups() else {
             eprintln!("no AVX2 on this processor: the separations run one row at a time");
             return;
-        }
+        };
         let mut s = scene();
         s.position[1] = s.position[0];
         s.position[9].0.y = f64::NAN;
         let (balls, walls) = bodies(&s);
         let seps = |ends: &[ContactEnds]| {
             let mut out = vec![Separation::default(); ends.len()];
-            // SAFETY: `avx2_groups` said the processor has AVX2
-            unsafe { lanes_avx2::separations(&balls, &walls, ends, &mut out) };
+            lanes_avx2::separations(avx2, &balls, &walls, ends, &mut out);
             out
         };
         let sep_bits =

@@ -353,11 +353,12 @@ pub(super) mod tests {
             let mut out = [DVec3::ZERO; LANES];
             let [o0, o1, o2, o3] = &mut out;
             L::scatter3(cross, [o0, o1, o2, o3]);
+            let v_bits = |v: DVec3| v.to_array().map(f64::to_bits);
             for l in 0..LANES {
                 assert_eq!(dot[l].to_bits(), a[l].dot(b[l]).to_bits());
-                assert_eq!(cross.get(l), a[l].cross(b[l]));
-                assert_eq!(out[l], a[l].cross(b[l]));
-                assert_eq!(scaled.get(l), s[l] * a[l] - b[l] + a[l]);
+                assert_eq!(v_bits(cross.get(l)), v_bits(a[l].cross(b[l])));
+                assert_eq!(v_bits(out[l]), v_bits(a[l].cross(b[l])));
+                assert_eq!(v_bits(scaled.get(l)), v_bits(s[l] * a[l] - b[l] + a[l]));
                 assert_eq!(q[l].to_bits(), (s[l].abs().sqrt() / a[l].x).to_bits());
                 assert_eq!(pick.get(l), if s[l] > 0.0 { a[l] } else { b[l] });
                 assert_eq!(finite >> l & 1 != 0, (s[l] / 0.0).is_finite());
@@ -377,6 +378,10 @@ pub(super) mod tests {
         assert_eq!(nan.ne(nan).bits(), 0b0100);
         assert_eq!(nan.gt(L::splat(0.0)).bits(), 0b1011);
         assert_eq!(nan.is_finite().bits(), 0b1011);
+        // `>` is strict, and -0.0 is not below +0.0
+        assert_eq!(L::splat(0.0).gt(L::splat(0.0)).bits(), 0);
+        assert_eq!(L::splat(0.0).gt(L::splat(-0.0)).bits(), 0);
+        assert_eq!(L::splat(1e-300).gt(L::splat(0.0)).bits(), 0b1111);
         assert_eq!(
             (-L::splat(0.0)).to_array()[0].to_bits(),
             (-0.0f64).to_bits()

@@ -4,12 +4,12 @@
 //! peer scene's Hooke kernel, built for baseline x86-64, two thirds of the instructions of a
 //! group of four contacts were moves between registers and to and from the stack (callgrind,
 //! docs/performance.md, "Seventeenth session"). Here a set of lanes is one register, the
-//! gathers and scatters of 3-vectors are transposes, and the law runs in a function compiled
-//! for AVX2. Each operation is the IEEE operation on each lane, with no fused multiply-add,
-//! so the lanes give the bits of `F64s` and of the scalar law.
+//! gathers and scatters of 3-vectors are transposes, and the kernel's generic code runs in
+//! functions compiled for AVX2. Each operation is the IEEE operation on each lane, with no
+//! fused multiply-add, so the lanes give the bits of `F64s` and of the scalar law.
 //!
-//! The lane type is private: its values exist only inside the functions below, which run
-//! only where [`available`] says the processor has AVX2.
+//! The lane type is private: its values exist only inside the functions below, which take a
+//! [`Detected`], the proof that the processor has AVX2.
 
 use std::arch::x86_64::*;
 use std::ops::{Add, Div, Mul, Neg, Sub};
@@ -22,17 +22,33 @@ use super::hooke_history::HookeHistoryParams;
 use super::lanes::{LaneMask, Lanes, Vec3s, each};
 use crate::components::ContactEnds;
 
-/// Whether this processor has AVX2, which every function of this module needs.
-pub fn available() -> bool {
-    is_x86_feature_detected!("avx2")
+/// The proof that this processor has AVX2, which every function of this module needs: made
+/// only by [`detect`].
+#[derive(Clone, Copy, Debug)]
+pub struct Detected(());
+
+/// [`Detected`] where the processor has AVX2 (a cached test, cheap to repeat).
+pub fn detect() -> Option<Detected> {
+    is_x86_feature_detected!("avx2").then_some(Detected(()))
 }
 
 /// [`super::force::hooke_ball_group`] on AVX2 registers.
-///
-/// # Safety
-/// The processor must have AVX2 ([`available`]).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn hooke_ball_group<const ROTATION: bool>(
+    _avx2: Detected,
+    p: &HookeHistoryParams,
+    balls: &BallColumns,
+    dt: f64,
+    rows: [usize; 4],
+    block: (&[ContactEnds], &[Separation]),
+    out: &mut BlockOutputs,
+) {
+    // SAFETY: `Detected` exists only where the processor has AVX2
+    unsafe { hooke_ball_group_avx2::<ROTATION>(p, balls, dt, rows, block, out) }
+}
+
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn hooke_ball_group<const ROTATION: bool>(
+fn hooke_ball_group_avx2<const ROTATION: bool>(
     p: &HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
@@ -44,11 +60,19 @@ pub(super) unsafe fn hooke_ball_group<const ROTATION: bool>(
 }
 
 /// [`super::force::separations_on`] on AVX2 registers.
-///
-/// # Safety
-/// The processor must have AVX2 ([`available`]).
+pub(super) fn separations(
+    _avx2: Detected,
+    balls: &BallColumns,
+    walls: &[Option<WallSnapshot>],
+    ends: &[ContactEnds],
+    out: &mut [Separation],
+) {
+    // SAFETY: `Detected` exists only where the processor has AVX2
+    unsafe { separations_avx2(balls, walls, ends, out) }
+}
+
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn separations(
+fn separations_avx2(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
@@ -66,8 +90,8 @@ struct Avx2(__m256d);
 struct Avx2Mask(__m256d);
 
 // Every intrinsic call below is sound because values of these types are made only inside
-// `hooke_ball_group` above (and this module's tests, after `available`), which runs where
-// the processor has AVX2. The operators are inlined into it as single instructions.
+// `hooke_ball_group_avx2` and `separations_avx2` above (and this module's tests, after
+// `detect`), which run only where the processor has AVX2. The methods are inlined into them.
 
 macro_rules! lane_op {
     ($trait:ident, $fn:ident, $intrinsic:ident) => {
@@ -237,7 +261,7 @@ mod tests {
     /// on a processor without AVX2 there is nothing to run.
     #[test]
     fn avx2_lanes_give_the_bits_of_dvec3_and_of_the_law() {
-        if !available() {
+        if detect().is_none() {
             eprintln!("no AVX2 on this processor: the AVX2 lanes are never used here");
             return;
         }
