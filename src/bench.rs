@@ -349,9 +349,19 @@ pub fn print_in_step(prefix: &str, sets: &[(&'static str, f64)]) {
     }
 }
 
+/// Prints which registers the force kernel's lanes used: timings from processors with and
+/// without AVX2 are not comparable.
+pub fn print_lanes(prefix: &str) {
+    println!(
+        "{prefix}_kernel_lanes={} (registers of the force kernel's groups of four contacts)",
+        crate::systems::contact::force::lane_registers()
+    );
+}
+
 /// Prints a timing as `prefix_key=value` lines.
 pub fn print(prefix: &str, t: &Timing) {
     println!("{prefix}_balls={}", t.balls);
+    print_lanes(prefix);
     println!("{prefix}_contacts={}", t.contacts);
     println!("{prefix}_listed_pairs={}", t.pairs);
     println!(
@@ -1071,6 +1081,7 @@ pub fn print_displacement_passes(prefix: &str, passes: u64) {
 /// Prints a paper-scene timing as `prefix_key=value` lines.
 pub fn print_paper(prefix: &str, t: &PaperTiming) {
     println!("{prefix}_balls={}", t.balls);
+    print_lanes(prefix);
     println!("{prefix}_contacts={}", t.contacts);
     println!(
         "{prefix}_steps={} (loading, after a capped packing, bonding and 200 release steps)",

@@ -759,6 +759,7 @@ fn bench_peer(
         };
         let p = format!("csbdem_peer_t{n}");
         println!("{p}_balls={}", run.balls);
+        bench::print_lanes(&p);
         println!(
             "{p}_copies={copies} (the shipped packing {copies} times along each axis, box edge \
              {} m)",

@@ -203,7 +203,15 @@ fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
             .unwrap_or_else(|| panic!("no {key} in {text}"))
             .to_string()
     };
+    #[cfg(target_arch = "x86_64")]
+    let lanes = match std::arch::is_x86_feature_detected!("avx2") {
+        true => "avx2",
+        false => "arrays",
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let lanes = "arrays";
     for n in [1, 2] {
+        assert_eq!(value(&format!("csbdem_peer_t{n}_kernel_lanes")), lanes);
         assert_eq!(value(&format!("csbdem_peer_t{n}_repeats")), "2");
         assert_eq!(value(&format!("csbdem_peer_t{n}_steps")), "20");
     }

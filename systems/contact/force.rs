@@ -545,6 +545,16 @@ fn hooke_block<const ROTATION: bool>(
     }
 }
 
+/// Which registers the kernel's lanes use on this processor, for reports: `avx2`, or
+/// `arrays` (`F64s`, packed by the compiler). Timings from processors with and without AVX2
+/// are not comparable.
+pub fn lane_registers() -> &'static str {
+    match avx2_groups() {
+        Some(_) => "avx2",
+        None => "arrays",
+    }
+}
+
 /// The proof that the kernel's lanes can run on AVX2 registers ([`lanes_avx2`]), or none.
 #[cfg(target_arch = "x86_64")]
 type Avx2 = Option<lanes_avx2::Detected>;
