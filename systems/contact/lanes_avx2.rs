@@ -1,9 +1,9 @@
 //! [`Lanes`] in AVX2 registers: four `f64` lanes in one 256-bit register.
 //!
 //! [`F64s`](super::lanes::F64s) leaves the packing into registers to the compiler. In the
-//! peer scene's Hooke kernel, built for baseline x86-64, two thirds of the instructions of a
-//! group of four contacts were moves between registers and to and from the stack (callgrind,
-//! docs/performance.md, "Seventeenth session"). Here a set of lanes is one register, the
+//! peer scene's Hooke kernel, built for baseline x86-64, a group of four contacts took 891
+//! instructions, of which 217 copied between registers and 225 read or wrote the stack
+//! (callgrind, docs/performance.md, "Seventeenth session"). Here a set of lanes is one register, the
 //! gathers and scatters of 3-vectors are transposes, and the kernel's generic code runs in
 //! functions compiled for AVX2. Each operation is the IEEE operation on each lane, with no
 //! fused multiply-add, so the lanes give the bits of `F64s` and of the scalar law.
