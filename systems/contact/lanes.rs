@@ -121,9 +121,6 @@ pub struct Vec3s<L> {
     pub z: L,
 }
 
-/// [`Vec3s`] on [`F64s`].
-pub type DVec3s = Vec3s<F64s>;
-
 #[inline(always)]
 fn lanes(f: impl FnMut(usize) -> f64) -> F64s {
     F64s(std::array::from_fn(f))
@@ -225,10 +222,10 @@ impl Neg for F64s {
 }
 
 /// `f64 * DVec3` per lane: each component times the lane's scalar.
-impl Mul<DVec3s> for F64s {
-    type Output = DVec3s;
+impl Mul<Vec3s<F64s>> for F64s {
+    type Output = Vec3s<F64s>;
     #[inline(always)]
-    fn mul(self, rhs: DVec3s) -> DVec3s {
+    fn mul(self, rhs: Vec3s<F64s>) -> Vec3s<F64s> {
         rhs.scaled(self)
     }
 }
@@ -244,14 +241,16 @@ impl<L: Lanes> Vec3s<L> {
             z: zero,
         }
     }
-    /// Lane `l` from `f(l)`.
-    #[inline(always)]
+    /// Lane `l` from `f(l)`: tests build lanes from vectors (the kernel gathers with
+    /// [`Lanes::gather3`]).
+    #[cfg(test)]
     pub fn from_fn(mut f: impl FnMut(usize) -> DVec3) -> Self {
         let v: [DVec3; LANES] = std::array::from_fn(&mut f);
         L::gather3(std::array::from_fn(|l| &v[l]))
     }
-    /// Lane `l` as a `DVec3`.
-    #[inline(always)]
+    /// Lane `l` as a `DVec3`: tests read lanes back (the kernel scatters with
+    /// [`Lanes::scatter3`]).
+    #[cfg(test)]
     pub fn get(&self, l: usize) -> DVec3 {
         DVec3::new(
             self.x.to_array()[l],
