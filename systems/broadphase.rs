@@ -492,18 +492,25 @@ pub fn find_pairs(
         .into_par_iter()
         .map(|c| {
             let mut out = Vec::new();
+            // the ball's pairs so far are `row[..end]`; the rest is room to write candidates
             let mut row: Vec<u32> = Vec::new();
             for a in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                row.clear();
+                let mut end = 0;
                 let (xa, ra) = (position[a], radius[a]);
-                grid.for_each_near(xa, |b| {
-                    if b as usize > a {
-                        let reach = ra + radius[b as usize] + skin;
-                        if (position[b as usize] - xa).length_squared() < reach * reach {
-                            row.push(b);
-                        }
+                grid.for_each_run_near(xa, |items, spheres| {
+                    if row.len() < end + items.len() {
+                        row.resize(end + items.len(), 0);
+                    }
+                    // without a branch on the test, which is not predictable: every candidate
+                    // is written, and only those that pass move the end past them
+                    for (&b, &[x, y, z, rb]) in items.iter().zip(spheres) {
+                        let reach = ra + rb + skin;
+                        let near = (DVec3::new(x, y, z) - xa).length_squared() < reach * reach;
+                        row[end] = b;
+                        end += usize::from((b as usize > a) & near);
                     }
                 });
+                let row = &mut row[..end];
                 row.sort_unstable();
                 out.extend(row.iter().map(|&b| ContactEnds { a: a as u32, b }));
                 for (id, plane) in walls {
@@ -528,6 +535,10 @@ struct CellGrid {
     dims: [i64; 3],
     start: Vec<u32>,
     items: Vec<u32>,
+    /// Each item's centre and radius, `[x, y, z, R]`, in the items' order: a search reads
+    /// the candidates of a row of cells from one stretch of memory, not from the ball
+    /// columns ball by ball.
+    spheres: Vec<[f64; 4]>,
 }
 
 impl CellGrid {
@@ -577,17 +588,27 @@ impl CellGrid {
             items[fill[c] as usize] = i as u32;
             fill[c] += 1;
         }
+        let spheres = items
+            .iter()
+            .map(|&i| {
+                let (p, r) = (position[i as usize], radius[i as usize]);
+                [p.x, p.y, p.z, r]
+            })
+            .collect();
         Self {
             origin: lo,
             inv_cell,
             dims,
             start,
             items,
+            spheres,
         }
     }
 
+    /// `f(balls, their [x, y, z, R])` for each row of three cells (along x) of the 27 cells
+    /// around `p`: each row's balls lie together in the items.
     #[inline]
-    fn for_each_near(&self, p: DVec3, mut f: impl FnMut(u32)) {
+    fn for_each_run_near(&self, p: DVec3, mut f: impl FnMut(&[u32], &[[f64; 4]])) {
         let c = ((p - self.origin) * self.inv_cell).floor();
         let (cx, cy, cz) = (
             (c.x as i64).clamp(0, self.dims[0] - 1),
@@ -599,9 +620,8 @@ impl CellGrid {
                 let base = (z * self.dims[1] + y) * self.dims[0];
                 let x0 = (base + (cx - 1).max(0)) as usize;
                 let x1 = (base + (cx + 1).min(self.dims[0] - 1)) as usize;
-                for &i in &self.items[self.start[x0] as usize..self.start[x1 + 1] as usize] {
-                    f(i);
-                }
+                let run = self.start[x0] as usize..self.start[x1 + 1] as usize;
+                f(&self.items[run.clone()], &self.spheres[run]);
             }
         }
     }
