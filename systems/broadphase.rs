@@ -293,30 +293,36 @@ pub fn rebuild_contacts(world: &mut World) {
     let wall_exists = |id: u32| walls.iter().any(|w| w.0 == id);
     let n = balls.position.len();
     // new pairs take the old row where the pair existed; old bonded rows are kept
-    let plan = {
+    let (plan, ends) = {
         let mut q = world.query_filtered::<(&ContactEnds, &ContactState), With<Contact>>();
         let (ends, state) = q
             .contiguous_iter(world)
             .ok()
             .and_then(|c| single_chunk(c, "contacts"))
             .unwrap_or((&[], &[]));
-        merge_plan(&pairs, ends, state, n, wall_exists)
+        let plan = merge_plan(&pairs, ends, state, n, wall_exists);
+        let merged = merged_ends(&plan, ends, &pairs);
+        (plan, merged)
     };
-    write_merged_table(world, &plan, &pairs, |e| {
-        new_contact_stiffness(&models, &balls, e)
-    });
-
-    let (adjacency, critical) = {
-        let mut q = world.query_filtered::<(&ContactEnds, &ContactStiffness), With<Contact>>();
-        let (ends, stiffness) = q
+    // the lists need only the merged table's ends, so they are built while the columns
+    // move: on two threads, beside the moves' two tasks
+    let ((), adjacency) = rayon::join(
+        || {
+            write_merged_table(world, &plan, &pairs, |e| {
+                new_contact_stiffness(&models, &balls, e)
+            })
+        },
+        || build_adjacency(n, &ends, &walls),
+    );
+    let critical = {
+        let mut q = world.query_filtered::<&ContactStiffness, With<Contact>>();
+        let stiffness = q
             .contiguous_iter(world)
             .ok()
             .and_then(|c| single_chunk(c, "contacts"))
-            .unwrap_or((&[], &[]));
-        let adjacency = build_adjacency(n, ends, &walls);
+            .unwrap_or(&[]);
         let rotation = world.resource::<crate::resources::ModelFeatures>().rotation;
-        let critical = critical_time_step(&balls, &adjacency, stiffness, &models, rotation);
-        (adjacency, critical)
+        critical_time_step(&balls, &adjacency, stiffness, &models, rotation)
     };
 
     // time step
@@ -396,15 +402,96 @@ impl RowSource {
 /// The merged table as runs, in row order: each pair of `pairs` (sorted) takes its old row
 /// if the old table (`old_ends`, sorted, with its `old_state`) has it; an old row whose pair
 /// left the list is kept if bonded and both bodies still exist.
+///
+/// Both lists are sorted by ball `a` first, so each range of `MERGE_BALLS` balls merges
+/// its own stretches of them in a task of its own, and the ranges' runs join end to end:
+/// the same plan as one merge of the whole lists.
 pub fn merge_plan(
     pairs: &[ContactEnds],
     old_ends: &[ContactEnds],
     old_state: &[ContactState],
     n_balls: usize,
-    wall_exists: impl Fn(u32) -> bool,
+    wall_exists: impl Fn(u32) -> bool + Sync,
 ) -> Vec<RowSource> {
-    let mut plan: Vec<RowSource> = Vec::new();
-    let mut push = |source: RowSource| match (plan.last_mut(), source) {
+    let last_ball = [pairs.last(), old_ends.last()]
+        .into_iter()
+        .flatten()
+        .map(|e| e.a as usize + 1)
+        .max()
+        .unwrap_or(0);
+    let stretch =
+        |list: &[ContactEnds], balls: usize| list.partition_point(|e| (e.a as usize) < balls);
+    let kept = |j: usize| kept_after_leaving(old_ends[j], &old_state[j], n_balls, &wall_exists);
+    let parts: Vec<Vec<RowSource>> = (0..last_ball.div_ceil(MERGE_BALLS))
+        .into_par_iter()
+        .map(|k| {
+            let (lo, hi) = (k * MERGE_BALLS, (k + 1) * MERGE_BALLS);
+            let mut plan = Vec::new();
+            merge_stretch(
+                &mut plan,
+                pairs,
+                stretch(pairs, lo)..stretch(pairs, hi),
+                old_ends,
+                stretch(old_ends, lo)..stretch(old_ends, hi),
+                kept,
+            );
+            plan
+        })
+        .collect();
+    let mut plan = Vec::with_capacity(parts.iter().map(Vec::len).sum());
+    for source in parts.into_iter().flatten() {
+        push_run(&mut plan, source);
+    }
+    plan
+}
+
+/// Whether an old row whose pair left the list stays: bonded, and both bodies still exist.
+fn kept_after_leaving(
+    e: ContactEnds,
+    state: &ContactState,
+    n_balls: usize,
+    wall_exists: impl Fn(u32) -> bool,
+) -> bool {
+    state.has(flags::BONDED)
+        && (!e.is_wall() || wall_exists(e.wall()))
+        && (e.a as usize) < n_balls
+        && (e.is_wall() || (e.b as usize) < n_balls)
+}
+
+/// Merges `pairs[new]` with `old_ends[old]` onto `plan`, as [`merge_plan`] says: an old
+/// row whose pair left is kept if `kept(row)`.
+fn merge_stretch(
+    plan: &mut Vec<RowSource>,
+    pairs: &[ContactEnds],
+    new: std::ops::Range<usize>,
+    old_ends: &[ContactEnds],
+    old: std::ops::Range<usize>,
+    kept: impl Fn(usize) -> bool,
+) {
+    let (mut i, mut j) = (new.start, old.start);
+    while i < new.end || j < old.end {
+        if j < old.end && (i >= new.end || old_ends[j] < pairs[i]) {
+            if kept(j) {
+                push_run(plan, RowSource::Old { from: j, len: 1 });
+            }
+            j += 1;
+        } else if j < old.end && old_ends[j] == pairs[i] {
+            push_run(plan, RowSource::Old { from: j, len: 1 });
+            i += 1;
+            j += 1;
+        } else {
+            push_run(plan, RowSource::New { from: i, len: 1 });
+            i += 1;
+        }
+    }
+}
+
+/// Balls a task of [`merge_plan`] merges; any size gives the same plan.
+const MERGE_BALLS: usize = 4096;
+
+/// Appends `source` to `plan`, joined to the last run where it continues it.
+fn push_run(plan: &mut Vec<RowSource>, source: RowSource) {
+    match (plan.last_mut(), source) {
         (Some(RowSource::Old { from, len }), RowSource::Old { from: f, len: l })
             if *from + *len == f =>
         {
@@ -416,30 +503,23 @@ pub fn merge_plan(
             *len += l
         }
         _ => plan.push(source),
-    };
-    let (mut i, mut j) = (0, 0);
-    while i < pairs.len() || j < old_ends.len() {
-        let take_old_only = j < old_ends.len() && (i >= pairs.len() || old_ends[j] < pairs[i]);
-        if take_old_only {
-            let e = old_ends[j];
-            let keep = old_state[j].has(flags::BONDED)
-                && (!e.is_wall() || wall_exists(e.wall()))
-                && (e.a as usize) < n_balls
-                && (e.is_wall() || (e.b as usize) < n_balls);
-            if keep {
-                push(RowSource::Old { from: j, len: 1 });
-            }
-            j += 1;
-        } else if j < old_ends.len() && old_ends[j] == pairs[i] {
-            push(RowSource::Old { from: j, len: 1 });
-            i += 1;
-            j += 1;
-        } else {
-            push(RowSource::New { from: i, len: 1 });
-            i += 1;
+    }
+}
+
+/// The ends of the merged table, row by row, as [`write_merged_table`] will write them.
+pub fn merged_ends(
+    plan: &[RowSource],
+    old_ends: &[ContactEnds],
+    pairs: &[ContactEnds],
+) -> Vec<ContactEnds> {
+    let mut ends = Vec::with_capacity(plan.iter().map(RowSource::len).sum());
+    for source in plan {
+        match *source {
+            RowSource::Old { from, len } => ends.extend_from_slice(&old_ends[from..from + len]),
+            RowSource::New { from, len } => ends.extend_from_slice(&pairs[from..from + len]),
         }
     }
-    plan
+    ends
 }
 
 /// The stiffness of a contact made now, from its group's model.
@@ -543,14 +623,21 @@ struct CellGrid {
 
 impl CellGrid {
     fn new(position: &[DVec3], radius: &[f64], skin: f64) -> Self {
-        let mut lo = DVec3::splat(f64::INFINITY);
-        let mut hi = DVec3::splat(f64::NEG_INFINITY);
-        let mut rmax = 0.0_f64;
-        for (p, r) in position.iter().zip(radius) {
-            lo = lo.min(*p);
-            hi = hi.max(*p);
-            rmax = rmax.max(*r);
-        }
+        // the box and the largest radius, in parallel: min and max are exact in any order
+        let empty = (
+            DVec3::splat(f64::INFINITY),
+            DVec3::splat(f64::NEG_INFINITY),
+            0.0_f64,
+        );
+        let (lo, hi, rmax) = position
+            .par_chunks(CHUNK)
+            .zip(radius.par_chunks(CHUNK))
+            .map(|(p, r)| {
+                p.iter().zip(r).fold(empty, |(lo, hi, rmax), (p, r)| {
+                    (lo.min(*p), hi.max(*p), rmax.max(*r))
+                })
+            })
+            .reduce(|| empty, |a, b| (a.0.min(b.0), a.1.max(b.1), a.2.max(b.2)));
         let mut cell = (2.0 * rmax + skin).max(1e-300);
         let extent = (hi - lo).max(DVec3::splat(cell));
         // keep the grid at most a few cells per ball (a ball far away must not blow memory up)
@@ -574,7 +661,7 @@ impl CellGrid {
             let iz = (c.z as i64).clamp(0, dims[2] - 1);
             ((iz * dims[1] + iy) * dims[0] + ix) as usize
         };
-        let cells: Vec<usize> = position.iter().map(|p| cell_of(*p)).collect();
+        let cells: Vec<usize> = position.par_iter().map(|p| cell_of(*p)).collect();
         let mut start = vec![0u32; ncell + 1];
         for &c in &cells {
             start[c + 1] += 1;
@@ -589,7 +676,7 @@ impl CellGrid {
             fill[c] += 1;
         }
         let spheres = items
-            .iter()
+            .par_iter()
             .map(|&i| {
                 let (p, r) = (position[i as usize], radius[i as usize]);
                 [p.x, p.y, p.z, r]
@@ -1068,6 +1155,58 @@ mod tests {
         }
     }
 
+    /// The plan merged range by range is the plan of one merge of the whole lists, over
+    /// three ranges of balls, with pairs that stay, leave (bonded or not) and arrive, wall
+    /// rows, a wall that is gone and balls past the last.
+    #[test]
+    fn merge_by_ranges_is_one_merge_of_the_whole_lists() {
+        let mut rng = crate::rng::SimRng::seeded(11);
+        let balls = 3 * MERGE_BALLS + 100;
+        let mut every = Vec::new();
+        for a in 0..balls as u32 {
+            for _ in 0..4 {
+                let b = a + 1 + (rng.range(0.0, 30.0) as u32);
+                every.push(pair(a, b));
+            }
+            if rng.range(0.0, 1.0) < 0.1 {
+                every.push(pair(a, WALL_BIT | (rng.range(0.0, 3.0) as u32)));
+            }
+        }
+        every.sort_unstable();
+        every.dedup();
+        let (mut old_ends, mut old_state, mut pairs) = (Vec::new(), Vec::new(), Vec::new());
+        for &e in &every {
+            let roll = rng.range(0.0, 1.0);
+            if roll < 0.8 {
+                old_ends.push(e);
+                let mut state = ContactState::default();
+                if rng.range(0.0, 1.0) < 0.5 {
+                    state.flags |= flags::BONDED;
+                }
+                old_state.push(state);
+            }
+            if !(0.6..0.8).contains(&roll) {
+                pairs.push(e);
+            }
+        }
+        let wall_exists = |id: u32| id != 2;
+        let n_balls = balls - 20;
+        let plan = merge_plan(&pairs, &old_ends, &old_state, n_balls, wall_exists);
+        let mut serial = Vec::new();
+        merge_stretch(
+            &mut serial,
+            &pairs,
+            0..pairs.len(),
+            &old_ends,
+            0..old_ends.len(),
+            |j| kept_after_leaving(old_ends[j], &old_state[j], n_balls, wall_exists),
+        );
+        assert!(serial.len() > 1000, "{} runs", serial.len());
+        assert_eq!(plan, serial);
+        let ends = merged_ends(&plan, &old_ends, &pairs);
+        assert!(ends.windows(2).all(|w| w[0] < w[1]));
+    }
+
     #[test]
     fn own_rows_are_marked_only_for_a_table_in_ab_order() {
         // ball 1: body 2 of row 0, body 1 of rows 1 and 2 (a wall contact last)
@@ -1223,6 +1362,8 @@ mod tests {
             write_merged_table(&mut world, &plan, &new_pairs, made);
             let (got, outputs_zero) = table(&mut world);
             assert!(got == expected, "round {round}");
+            let merged = merged_ends(&plan, &ends, &new_pairs);
+            assert!(merged.iter().eq(got.iter().map(|r| &r.0)), "round {round}");
             assert!(outputs_zero, "round {round}");
             assert_eq!(world.resource::<NeighborList>().entities.len(), got.len());
             if got.len() > old.len() {
