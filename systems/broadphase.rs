@@ -288,6 +288,8 @@ pub fn rebuild_contacts(world: &mut World) {
         .collect();
     walls.sort_by_key(|w| w.0);
 
+    // the old lists are rebuilt below; dropped first, they do not add to the rebuild's peak
+    drop(world.remove_resource::<ContactAdjacency>());
     let pairs = find_pairs(&balls.position, &balls.radius, &walls, skin);
 
     let wall_exists = |id: u32| walls.iter().any(|w| w.0 == id);
