@@ -310,7 +310,7 @@ pub fn rebuild_contacts(world: &mut World) {
     // move: on two threads, beside the moves' two tasks
     let ((), adjacency) = rayon::join(
         || {
-            write_merged_table(world, &plan, &pairs, |e| {
+            write_merged_table(world, &plan, &ends, &pairs, |e| {
                 new_contact_stiffness(&models, &balls, e)
             })
         },
@@ -718,7 +718,8 @@ impl CellGrid {
 
 /// Rewrites the contact table in place as `plan` says: old runs move within the table's
 /// columns, new pairs get default history and the stiffness `new_stiffness` gives, and the
-/// entity pool grows by one batch spawn or shrinks from its end. Outputs (force, moments)
+/// entity pool grows by one batch spawn or shrinks from its end. `ends` is the merged
+/// table's ends ([`merged_ends`]), copied whole into their column. Outputs (force, moments)
 /// start at zero. The columns are independent, so two tasks share them.
 ///
 /// No run is copied out and back: the plan's runs are in the same order in the old table
@@ -729,6 +730,7 @@ impl CellGrid {
 pub fn write_merged_table(
     world: &mut World,
     plan: &[RowSource],
+    ends: &[ContactEnds],
     pairs: &[ContactEnds],
     new_stiffness: impl Fn(ContactEnds) -> ContactStiffness + Sync,
 ) {
@@ -775,7 +777,8 @@ pub fn write_merged_table(
         };
         rayon::join(
             || {
-                moves.apply(e, |i| pairs[i]);
+                // the rows past the merged table are despawned below
+                e[..ends.len()].copy_from_slice(ends);
                 moves.apply(s, |_| ContactState::default());
                 moves.apply(f, |_| ShearForce::default());
                 cf.fill(ContactForce::default());
@@ -1287,7 +1290,8 @@ mod tests {
             let mut world = World::new();
             world.insert_resource(NeighborList::default());
             let plan = merge_plan(&old_pairs, &[], &[], balls_before as usize, |_| true);
-            write_merged_table(&mut world, &plan, &old_pairs, made);
+            let merged = merged_ends(&plan, &[], &old_pairs);
+            write_merged_table(&mut world, &plan, &merged, &old_pairs, made);
             // every old row gets its own history; some are bonded
             let mut q = world.query_filtered::<(
                 &mut ContactState,
@@ -1361,11 +1365,14 @@ mod tests {
             let ends: Vec<ContactEnds> = old.iter().map(|r| r.0).collect();
             let state: Vec<ContactState> = old.iter().map(|r| r.2).collect();
             let plan = merge_plan(&new_pairs, &ends, &state, balls_after, wall_exists);
-            write_merged_table(&mut world, &plan, &new_pairs, made);
+            let merged = merged_ends(&plan, &ends, &new_pairs);
+            write_merged_table(&mut world, &plan, &merged, &new_pairs, made);
             let (got, outputs_zero) = table(&mut world);
             assert!(got == expected, "round {round}");
-            let merged = merged_ends(&plan, &ends, &new_pairs);
-            assert!(merged.iter().eq(got.iter().map(|r| &r.0)), "round {round}");
+            assert!(
+                merged.iter().eq(expected.iter().map(|r| &r.0)),
+                "round {round}"
+            );
             assert!(outputs_zero, "round {round}");
             assert_eq!(world.resource::<NeighborList>().entities.len(), got.len());
             if got.len() > old.len() {
