@@ -31,7 +31,7 @@ use crate::runner::{RunPosition, StageRecord};
 use crate::sample::SampleState;
 use crate::sample::state::{HEADER_LEN, fnv1a64};
 use crate::scenario::{LoadedScenario, TableKind};
-use crate::simulation::Simulation;
+use crate::simulation::{Plugin, Simulation};
 use crate::systems::loading::Specimen;
 use crate::systems::microstructure::Snapshots;
 use crate::systems::output::cycles::CycleAnalysis;
@@ -39,6 +39,7 @@ use crate::systems::output::recorders::{Recorders, Table};
 use crate::systems::output::report::Report;
 use crate::systems::packing::{RadiusGrowth, RadiusGrowthPlugin};
 use crate::systems::servo::ServoControl;
+use crate::systems::step_timing::StepTimingPlugin;
 use crate::systems::watchdog::EnergyWatch;
 
 /// Name of the checkpoint file in the output folder.
@@ -173,11 +174,24 @@ impl Checkpoint {
         if self.plugins.iter().any(|p| p == "radius_growth") {
             sim.add_plugin(RadiusGrowthPlugin);
         }
-        let now: Vec<String> = sim.plugins().iter().map(|p| p.to_string()).collect();
-        if now != self.plugins {
+        // step timing only measures: a run timed or not resumes either way
+        let timing = StepTimingPlugin.name();
+        let now: Vec<&str> = sim
+            .plugins()
+            .iter()
+            .copied()
+            .filter(|p| *p != timing)
+            .collect();
+        let saved: Vec<&str> = self
+            .plugins
+            .iter()
+            .map(String::as_str)
+            .filter(|p| *p != timing)
+            .collect();
+        if now != saved {
             return Err(format!(
                 "the checkpoint's run scheduled the plugins [{}], this build schedules [{}] for its scenario",
-                self.plugins.join(", "),
+                saved.join(", "),
                 now.join(", ")
             ));
         }

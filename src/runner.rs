@@ -23,6 +23,7 @@ use crate::components::*;
 use crate::resources::{Diagnosis, SimClock, TimeStep};
 use crate::scenario::{LoadedScenario, Scenario, ScenarioError, TableKind, Until, build};
 use crate::simulation::{Simulation, StepSystems};
+use crate::systems::broadphase::NeighborList;
 use crate::systems::output::recorders::Recorders;
 use crate::systems::output::report::Report;
 use crate::systems::output::{atomic, figures};
@@ -207,6 +208,10 @@ pub struct RunPosition {
     pub steps: u64,
     /// Simulated time when the stage started, s.
     pub start_time: f64,
+    /// Neighbour-list rebuilds before the stage started, so that a resumed stage reports
+    /// its own (0 in a checkpoint written before this field).
+    #[serde(default)]
+    pub rebuilds_at_start: u64,
 }
 
 /// What one stage did.
@@ -220,6 +225,10 @@ pub struct StageRecord {
     pub simulated_time_s: f64,
     /// Wall-clock time spent, s.
     pub wall_seconds: f64,
+    /// Neighbour-list rebuilds in the stage: what the Verlet skin costs there, as PFC's and
+    /// LAMMPS's neighbour statistics show it.
+    #[serde(default)]
+    pub neighbour_rebuilds: u64,
 }
 
 /// Runs the stages of `s` on a simulation built from it, without writing files; calls
@@ -271,20 +280,22 @@ pub fn run_protocol_from(
                 started: false,
                 steps: 0,
                 start_time: sim.time(),
+                rebuilds_at_start: neighbour_rebuilds(sim),
             };
             if let Err(e) = between(sim, here, &stages) {
                 failure = Some(e);
                 break;
             }
         }
-        let (t0, k0) = if resumed {
-            (from.start_time, from.steps)
+        let (t0, k0, r0) = if resumed {
+            (from.start_time, from.steps, from.rebuilds_at_start)
         } else {
+            let r0 = neighbour_rebuilds(sim);
             if let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
                 failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
                 break;
             }
-            (sim.time(), 0)
+            (sim.time(), 0, r0)
         };
         let stage_start = Instant::now();
         let result = match &st.until {
@@ -295,6 +306,7 @@ pub fn run_protocol_from(
                         started: true,
                         steps: k,
                         start_time: t0,
+                        rebuilds_at_start: r0,
                     };
                     between(sim, here, &stages)
                 };
@@ -322,6 +334,7 @@ pub fn run_protocol_from(
             steps,
             simulated_time_s: sim.time() - t0,
             wall_seconds: stage_start.elapsed().as_secs_f64(),
+            neighbour_rebuilds: neighbour_rebuilds(sim).saturating_sub(r0),
         });
         if let Err(e) = on_stage_end(sim, &stages) {
             failure = Some(e);
@@ -330,6 +343,13 @@ pub fn run_protocol_from(
     }
     progress.finish();
     (stages, failure)
+}
+
+/// Rebuilds of the neighbour list so far (0 without a broad phase).
+fn neighbour_rebuilds(sim: &Simulation) -> u64 {
+    sim.world
+        .get_resource::<NeighborList>()
+        .map_or(0, |l| l.rebuilds)
 }
 
 /// Runs the protocol of `loaded` on `sim` from `from`, with checkpoints and interruption,
@@ -658,7 +678,7 @@ fn summary(
             stages
                 .iter()
                 .map(|r| {
-                    json!({"name": r.name, "steps": r.steps, "simulated_time_s": r.simulated_time_s, "wall_seconds": r.wall_seconds})
+                    json!({"name": r.name, "steps": r.steps, "simulated_time_s": r.simulated_time_s, "wall_seconds": r.wall_seconds, "neighbour_rebuilds": r.neighbour_rebuilds})
                 })
                 .collect(),
         ),

@@ -46,24 +46,29 @@ fn run(args: &[&str]) -> Output {
     bin().args(args).output().expect("the csbdem binary runs")
 }
 
+/// The whole scene run at 2 threads into a fresh folder `name`, with `extra` options.
+fn run_scene(name: &str, extra: &[&str]) -> PathBuf {
+    let dir = scratch(name);
+    let s = scene();
+    let mut args = vec![
+        "run",
+        s.to_str().unwrap(),
+        "--out",
+        dir.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    assert!(o.status.success(), "{name}: {}", text(&o));
+    dir
+}
+
 /// The uninterrupted run, made once for the tests that compare with it.
 fn reference() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = scratch("reference");
-        let s = scene();
-        let o = run(&[
-            "run",
-            s.to_str().unwrap(),
-            "--out",
-            dir.to_str().unwrap(),
-            "--threads",
-            "2",
-            "--quiet",
-        ]);
-        assert!(o.status.success(), "{}", text(&o));
-        dir
-    })
+    DIR.get_or_init(|| run_scene("reference", &[]))
 }
 
 /// Every file below `dir` (relative name, bytes), except the checkpoint and the summary.
@@ -93,6 +98,12 @@ fn summary(dir: &Path) -> serde_json::Value {
     let m = v.as_object_mut().unwrap();
     m.remove("wall_seconds");
     m.remove("threads");
+    // what `--timing` adds: the steps of one process, timed
+    m.remove("step_seconds");
+    m.remove("timed_steps");
+    if let Some(plugins) = m.get_mut("plugins").and_then(|p| p.as_array_mut()) {
+        plugins.retain(|p| p != "step_timing");
+    }
     for st in m["stages"].as_array_mut().unwrap() {
         st.as_object_mut().unwrap().remove("wall_seconds");
     }
@@ -173,20 +184,54 @@ fn sigterm_part_way_then_resume_equals_the_uninterrupted_run() {
     assert_same_outputs(&dir, want);
 }
 
-#[test]
-fn a_periodic_checkpoint_resumes_to_the_same_end() {
-    let want = reference();
-    let dir = scratch("periodic");
+/// A folder as a crash after `from`'s last periodic checkpoint could leave it: the
+/// checkpoint and the ParaView frames, no tables, charts, sample or summary.
+fn crashed_copy(from: &Path, name: &str) -> PathBuf {
+    let dir = scratch(name);
     std::fs::create_dir_all(&dir).unwrap();
-    // the folder as a crash after the last periodic checkpoint could leave it: the
-    // checkpoint and the ParaView frames, no tables, charts, sample or summary
-    std::fs::copy(want.join(CHECKPOINT), dir.join(CHECKPOINT)).unwrap();
+    std::fs::copy(from.join(CHECKPOINT), dir.join(CHECKPOINT)).unwrap();
     let vtk = dir.join("vtk");
     std::fs::create_dir_all(&vtk).unwrap();
-    for e in std::fs::read_dir(want.join("vtk")).unwrap() {
+    for e in std::fs::read_dir(from.join("vtk")).unwrap() {
         let p = e.unwrap().path();
         std::fs::copy(&p, vtk.join(p.file_name().unwrap())).unwrap();
     }
+    dir
+}
+
+/// `--timing` only measures: a checkpoint of a timed run resumes with or without it (it was
+/// refused for the plugin list), and either way ends as the untimed uninterrupted run.
+#[test]
+fn a_timed_run_resumes_timed_or_not() {
+    let want = reference();
+    let timed = run_scene("timed", &["--timing"]);
+    assert!(
+        timed.join(CHECKPOINT).exists(),
+        "a periodic checkpoint is left"
+    );
+    for (name, timing) in [("timed-resumed-timed", true), ("timed-resumed", false)] {
+        let dir = crashed_copy(&timed, name);
+        let mut args = vec!["run", "--resume", dir.to_str().unwrap(), "--quiet"];
+        if timing {
+            args.push("--timing");
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{name}: {}", text(&o));
+        assert_eq!(
+            std::fs::read_to_string(dir.join("summary.json"))
+                .unwrap()
+                .contains("\"step_seconds\""),
+            timing,
+            "{name}: step_seconds only when asked for"
+        );
+        assert_same_outputs(&dir, want);
+    }
+}
+
+#[test]
+fn a_periodic_checkpoint_resumes_to_the_same_end() {
+    let want = reference();
+    let dir = crashed_copy(want, "periodic");
     let o = run(&[
         "run",
         "--resume",
@@ -310,6 +355,20 @@ fn a_run_stopped_by_its_hook_anywhere_continues_exactly() {
     let (want_stages, failure) = run_protocol(&mut sim, s, file, true, |_, _| Ok(()));
     assert!(failure.is_none(), "{failure:?}");
     let want = ending(&mut sim);
+    // each stage reports its own rebuilds, and together they are every rebuild of the run
+    let rebuilds = |v: &[csbdem::runner::StageRecord]| -> Vec<u64> {
+        v.iter().map(|r| r.neighbour_rebuilds).collect()
+    };
+    let total = sim
+        .world
+        .resource::<csbdem::systems::broadphase::NeighborList>()
+        .rebuilds;
+    assert_eq!(rebuilds(&want_stages).iter().sum::<u64>(), total);
+    assert!(
+        rebuilds(&want_stages)[0] > 10,
+        "the packing rebuilds as the radii grow: {:?}",
+        rebuilds(&want_stages)
+    );
 
     type Stop = fn(RunPosition) -> bool;
     let stops: [(&str, Stop); 2] = [
@@ -359,7 +418,14 @@ fn a_run_stopped_by_its_hook_anywhere_continues_exactly() {
         assert!(failure.is_none(), "{label}: {failure:?}");
         let names = |v: &[csbdem::runner::StageRecord]| {
             v.iter()
-                .map(|r| (r.name.clone(), r.steps, r.simulated_time_s))
+                .map(|r| {
+                    (
+                        r.name.clone(),
+                        r.steps,
+                        r.simulated_time_s,
+                        r.neighbour_rebuilds,
+                    )
+                })
                 .collect::<Vec<_>>()
         };
         assert_eq!(names(&stages), names(&want_stages), "{label}");
