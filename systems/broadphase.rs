@@ -11,6 +11,7 @@
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::components::*;
 use crate::parallel::{CHUNK, max_by_index, min_by_index};
@@ -25,6 +26,24 @@ use crate::table::single_chunk;
 pub struct NeighborSettings {
     /// Extra distance beyond touching within which pairs are listed, m.
     pub skin: f64,
+    /// When a ball's move asks for a rebuild.
+    pub check: NeighborCheck,
+}
+
+/// The rule that decides, from the balls' moves since the last rebuild, whether the list
+/// must be rebuilt. Both rules never miss a contact, so at a fixed time step they give the
+/// same bits; the automatic step is re-evaluated at each rebuild, so there the rule changes
+/// the run's path (docs/performance.md, "Twentieth session").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NeighborCheck {
+    /// Rebuild once any ball has moved half the skin (LAMMPS's `neigh_modify check yes`).
+    #[default]
+    HalfSkin,
+    /// Past half the skin, look at the few balls that moved far: rebuild only when a pair
+    /// not in the table might touch now. Fewer rebuilds where a few balls move fast
+    /// (rattlers in a packing, local collapse under load), for a pass a step meanwhile.
+    PairBound,
 }
 
 /// The neighbour list's bookkeeping between rebuilds.
@@ -52,6 +71,9 @@ pub struct NeighborList {
     /// Displacement checks, in any schedule, that made their pass over the balls (not saved
     /// with a sample: a restored list counts from 0).
     pub displacement_passes: u64,
+    /// [`NeighborCheck::PairBound`]'s balls that moved far, `(row, move)`: kept between
+    /// steps so that a check allocates nothing.
+    pub fast: Vec<(u32, f64)>,
 }
 
 /// For each ball, the contacts it takes part in (CSR), and for each wall its contacts.
@@ -133,8 +155,10 @@ pub struct BroadPhasePlugin {
 
 impl Plugin for BroadPhasePlugin {
     fn build(&self, sim: &mut Simulation) {
-        sim.world
-            .insert_resource(NeighborSettings { skin: self.skin });
+        sim.world.insert_resource(NeighborSettings {
+            skin: self.skin,
+            check: NeighborCheck::default(),
+        });
         sim.world.init_resource::<NeighborList>();
         sim.world.init_resource::<ContactAdjacency>();
         sim.world.init_resource::<BallTravel>();
@@ -169,6 +193,8 @@ const TRAVEL_MARGIN_OF_SKIN: f64 = 1e-6;
 /// and nothing here writes positions that way.
 pub fn check_displacements(
     balls: Query<Ref<Position>, With<Ball>>,
+    radii: Query<&Radius, With<Ball>>,
+    contacts: Query<&ContactEnds, With<Contact>>,
     walls: Query<(&WallId, &WallPlane), With<Wall>>,
     settings: Res<NeighborSettings>,
     mut travel: ResMut<BallTravel>,
@@ -228,15 +254,116 @@ pub fn check_displacements(
         return;
     }
     list.displacement_passes += 1;
+    // the fields apart: the references are read while the pair bound's buffer is written
+    let list = &mut *list;
     let reference = &list.reference;
     let ball_move = max_by_index(position.len(), |i| {
         (position[i].0 - reference[i]).length_squared()
     })
     .sqrt();
-    if !clear(ball_move, skin) {
+    let rebuild = !clear(ball_move, skin)
+        && (settings.check == NeighborCheck::HalfSkin || {
+            let radius: &[Radius] = radii
+                .contiguous_iter()
+                .ok()
+                .and_then(|c| single_chunk(c, "balls"))
+                .unwrap_or(&[]);
+            let ends: &[ContactEnds] = contacts
+                .contiguous_iter()
+                .ok()
+                .and_then(|c| single_chunk(c, "contacts"))
+                .unwrap_or(&[]);
+            let wall_reference = &list.wall_reference;
+            let wall_moves = || {
+                walls.iter().filter_map(|(id, plane)| {
+                    let p0 = wall_reference.get(id.0 as usize).copied().flatten()?;
+                    Some((id.0, *plane, (plane.point - p0).dot(plane.normal).abs()))
+                })
+            };
+            let moved = Moved {
+                position,
+                reference,
+                radius,
+                largest: ball_move,
+            };
+            radius.len() != position.len()
+                || unlisted_pair_may_touch(&moved, ends, wall_moves, skin, &mut list.fast)
+        });
+    if rebuild {
         list.rebuild_requested = true;
     }
     list.travel = Some(ball_move);
+}
+
+/// Balls since the last rebuild: where they are, where they were, and the largest move.
+struct Moved<'a> {
+    position: &'a [Position],
+    reference: &'a [DVec3],
+    radius: &'a [Radius],
+    largest: f64,
+}
+
+/// Most balls [`NeighborCheck::PairBound`] looks at one by one before it asks for a rebuild
+/// instead: past this, a rebuild costs less than the pairs' tests.
+const PAIR_BOUND_BALLS: usize = 64;
+
+/// The pair bound's room for rounding, relative: a test this close to its limit asks for a
+/// rebuild.
+const PAIR_BOUND_MARGIN: f64 = 1e-9;
+
+/// Whether a pair missing from the table might touch now ([`NeighborCheck::PairBound`]).
+///
+/// A pair missing from the table was at least the skin apart at the rebuild, so it can
+/// touch only if its two moves add up to the skin, and then each move is at least the skin
+/// less the largest. Those few balls (`fast`, a buffer kept between steps) are tested pair
+/// by pair: a pair passes if it is in the table or is apart now. A ball and a wall likewise,
+/// with the wall's own move.
+fn unlisted_pair_may_touch<I: Iterator<Item = (u32, WallPlane, f64)>>(
+    moved: &Moved,
+    ends: &[ContactEnds],
+    wall_moves: impl Fn() -> I,
+    skin: f64,
+    fast: &mut Vec<(u32, f64)>,
+) -> bool {
+    let wall_move = wall_moves().map(|w| w.2).fold(0.0, f64::max);
+    let largest = moved.largest.max(wall_move);
+    // a pair's moves reaching `limit` puts each of them at `threshold` at least
+    let limit = skin * (1.0 - PAIR_BOUND_MARGIN);
+    if largest >= limit {
+        return true;
+    }
+    let threshold = limit - largest;
+    fast.clear();
+    for (i, (p, r)) in moved.position.iter().zip(moved.reference).enumerate() {
+        let d2 = (p.0 - *r).length_squared();
+        if d2 >= threshold * threshold {
+            if fast.len() == PAIR_BOUND_BALLS {
+                return true;
+            }
+            fast.push((i as u32, d2.sqrt()));
+        }
+    }
+    let listed = |a: u32, b: u32| ends.binary_search_by(|x| (x.a, x.b).cmp(&(a, b))).is_ok();
+    // apart with room for rounding: the force kernel must see no overlap either
+    let apart = |gap: f64, reach: f64| gap > reach * (1.0 + PAIR_BOUND_MARGIN);
+    for (k, &(i, di)) in fast.iter().enumerate() {
+        let (xi, ri) = (moved.position[i as usize].0, moved.radius[i as usize].0);
+        for &(j, dj) in &fast[k + 1..] {
+            let (xj, rj) = (moved.position[j as usize].0, moved.radius[j as usize].0);
+            if di + dj >= limit && !listed(i.min(j), i.max(j)) && !apart(xi.distance(xj), ri + rj) {
+                return true;
+            }
+        }
+        for (id, plane, m) in wall_moves() {
+            if di + m >= limit
+                && !listed(i, WALL_BIT | id)
+                && !apart((xi - plane.point).dot(plane.normal), ri)
+            {
+                return true;
+            }
+        }
+    }
+    false
 }
 
 /// Asks for a rebuild at the next step (after walls are removed or models change).
@@ -1096,6 +1223,92 @@ mod tests {
 
     fn pair(a: u32, b: u32) -> ContactEnds {
         ContactEnds { a, b }
+    }
+
+    /// `unlisted_pair_may_touch` for balls of radius 1 and skin 1, moved from `reference`
+    /// to `now`, with the table `ends` and walls `(id, plane, move)`.
+    fn may_touch(
+        reference: &[DVec3],
+        now: &[DVec3],
+        ends: &[ContactEnds],
+        walls: &[(u32, WallPlane, f64)],
+    ) -> bool {
+        let position: Vec<Position> = now.iter().map(|p| Position(*p)).collect();
+        let radius = vec![Radius(1.0); now.len()];
+        let largest = now
+            .iter()
+            .zip(reference)
+            .map(|(p, r)| (*p - *r).length())
+            .fold(0.0, f64::max);
+        let moved = Moved {
+            position: &position,
+            reference,
+            radius: &radius,
+            largest,
+        };
+        unlisted_pair_may_touch(&moved, ends, || walls.iter().copied(), 1.0, &mut Vec::new())
+    }
+
+    /// Past half the skin the pair bound asks for a rebuild exactly when a pair off the
+    /// table might touch: two balls 1.5 apart at the rebuild (skin 1, off the table) may
+    /// move 0.6 and 0.45 toward each other while apart, but not until they touch, unless
+    /// the table has their pair. A wall the same; too many far-moved balls, or one moved the
+    /// whole skin, rebuild anyway.
+    #[test]
+    fn the_pair_bound_rebuilds_only_when_a_pair_off_the_table_may_touch() {
+        let reference = [
+            DVec3::ZERO,
+            DVec3::new(3.5, 0.0, 0.0),
+            DVec3::new(0.0, 9.0, 0.0),
+        ];
+        let at = |a: f64, b: f64| {
+            [
+                DVec3::new(a, 0.0, 0.0),
+                DVec3::new(3.5 - b, 0.0, 0.0),
+                reference[2],
+            ]
+        };
+        // one ball past half the skin, the other still: their moves cannot close the gap
+        assert!(!may_touch(&reference, &at(0.6, 0.0), &[], &[]));
+        // both moved, the bound fails, but they are 0.45 apart now
+        assert!(!may_touch(&reference, &at(0.6, 0.45), &[], &[]));
+        // touching now, off the table: a rebuild; on the table: none
+        assert!(may_touch(&reference, &at(0.8, 0.9), &[], &[]));
+        assert!(!may_touch(&reference, &at(0.8, 0.9), &[pair(0, 1)], &[]));
+        assert!(may_touch(&reference, &at(0.8, 0.9), &[pair(0, 2)], &[]));
+        // a ball moved the whole skin
+        assert!(may_touch(&reference, &at(1.0, 0.0), &[], &[]));
+
+        // a wall at x = 2.1 at the rebuild (gap 1.1, off the table) moving toward the ball
+        let wall = |x: f64, m: f64| {
+            (
+                3,
+                WallPlane {
+                    point: DVec3::new(x, 0.0, 0.0),
+                    normal: -DVec3::X,
+                },
+                m,
+            )
+        };
+        let far = [reference[0], DVec3::new(20.0, 0.0, 0.0), reference[2]];
+        let ball_at = |a: f64| [DVec3::new(a, 0.0, 0.0), far[1], far[2]];
+        assert!(!may_touch(&far, &ball_at(0.6), &[], &[wall(1.8, 0.3)]));
+        assert!(!may_touch(&far, &ball_at(0.55), &[], &[wall(1.6, 0.5)]));
+        assert!(may_touch(&far, &ball_at(0.7), &[], &[wall(1.6, 0.5)]));
+        assert!(!may_touch(
+            &far,
+            &ball_at(0.7),
+            &[pair(0, WALL_BIT | 3)],
+            &[wall(1.6, 0.5)]
+        ));
+
+        // more far-moved balls than it tests one by one
+        let many: Vec<DVec3> = (0..=PAIR_BOUND_BALLS)
+            .map(|i| DVec3::new(10.0 * i as f64, 0.0, 0.0))
+            .collect();
+        let moved: Vec<DVec3> = many.iter().map(|p| *p + DVec3::Y * 0.6).collect();
+        assert!(may_touch(&many, &moved, &[], &[]));
+        assert!(!may_touch(&many[1..], &moved[1..], &[], &[]));
     }
 
     /// The cell search finds exactly the pairs a test of every pair finds, in `(a, b)`

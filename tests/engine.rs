@@ -513,3 +513,54 @@ fn a_ball_moved_outside_integration_is_checked() {
         "a move of 0.6 skins asks for a rebuild"
     );
 }
+
+/// `motion.neighbour_check = "pair_bound"` never misses a contact: at a fixed time step (the
+/// automatic one follows the rebuilds) `uniaxial_small`'s packing, release and the start
+/// of its loading end with the balls where `"half_skin"` puts them, to the bit, after
+/// fewer rebuilds while the packing settles.
+#[test]
+fn the_pair_bound_check_keeps_the_bits_at_a_fixed_step_with_fewer_rebuilds() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/uniaxial_small.toml");
+    let run = |check: &str| {
+        let overrides: Vec<String> = [
+            "motion.time_step=1.5e-7".to_string(),
+            format!("motion.neighbour_check=\"{check}\""),
+            "stage.pack.until={ steps = 3000 }".into(),
+            "stage.pack.pack.grow_steps=1500".into(),
+            "stage.release.until={ steps = 300 }".into(),
+            "stage.load.until={ steps = 1000 }".into(),
+        ]
+        .into();
+        let loaded = csbdem::scenario::load(&path, &overrides).expect("scenario loads");
+        let mut sim = csbdem::scenario::build::simulation_for(&loaded).expect("builds");
+        let (stages, failure) = csbdem::runner::run_protocol(
+            &mut sim,
+            &loaded.scenario,
+            "uniaxial_small",
+            true,
+            |_, _| Ok(()),
+        );
+        assert!(failure.is_none(), "{check}: {failure:?}");
+        let mut q = sim
+            .world
+            .query_filtered::<(&Position, &Velocity, &AngularVelocity), With<Ball>>();
+        let balls: Vec<[u64; 9]> = q
+            .iter(&sim.world)
+            .map(|(p, v, w)| {
+                let b = |x: DVec3| x.to_array().map(f64::to_bits);
+                let ([a, b0, c], [d, e, f], [g, h, i]) = (b(p.0), b(v.0), b(w.0));
+                [a, b0, c, d, e, f, g, h, i]
+            })
+            .collect();
+        let rebuilds: Vec<u64> = stages.iter().map(|s| s.neighbour_rebuilds).collect();
+        (balls, rebuilds)
+    };
+    let (half_skin, half_skin_rebuilds) = run("half_skin");
+    let (pair_bound, pair_bound_rebuilds) = run("pair_bound");
+    assert!(half_skin == pair_bound, "the balls end in the same state");
+    assert!(
+        pair_bound_rebuilds[0] < half_skin_rebuilds[0],
+        "fewer rebuilds in the packing: {pair_bound_rebuilds:?} against {half_skin_rebuilds:?}"
+    );
+}

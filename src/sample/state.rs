@@ -606,7 +606,15 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
     world.insert_resource(build_adjacency(state.ball_count(), &c.ends, &walls));
     match &r.neighbors {
         Some(nb) => {
-            world.insert_resource(NeighborSettings { skin: nb.skin });
+            // the rule is the scenario's, not the sample's
+            let check = world
+                .get_resource::<NeighborSettings>()
+                .map(|s| s.check)
+                .unwrap_or_default();
+            world.insert_resource(NeighborSettings {
+                skin: nb.skin,
+                check,
+            });
             world.insert_resource(NeighborList {
                 reference: nb.reference.clone(),
                 wall_reference: nb.wall_reference.clone(),
@@ -617,6 +625,7 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
                 travel: None,
                 farthest: 0.0,
                 displacement_passes: 0,
+                fast: Vec::new(),
             });
         }
         None => {

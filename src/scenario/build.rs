@@ -159,6 +159,7 @@ pub fn simulation(s: &Scenario) -> Simulation {
         rotation: rotation_anywhere(s),
         measure_every: s.motion.measure_every,
     });
+    sim.world.resource_mut::<NeighborSettings>().check = s.motion.neighbour_check;
     sim.add_plugin(RecorderPlugin);
     sim.add_plugin(crate::systems::microstructure::MicrostructurePlugin);
     if s.stages.iter().any(|st| st.servo.is_some()) {
@@ -286,8 +287,14 @@ pub fn set_skin_from_balls(sim: &mut Simulation, skin_factor: f64) {
         .iter(&sim.world)
         .fold((0.0, 0usize), |(s, n), r| (s + r.0, n + 1));
     if n > 0 {
+        let check = sim
+            .world
+            .get_resource::<NeighborSettings>()
+            .map(|s| s.check)
+            .unwrap_or_default();
         sim.world.insert_resource(NeighborSettings {
             skin: skin_factor * sum / n as f64,
+            check,
         });
     }
 }

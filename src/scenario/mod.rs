@@ -13,6 +13,8 @@ pub mod validate;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+use crate::systems::broadphase::NeighborCheck;
+
 pub use error::ScenarioError;
 
 /// The only format version this build reads.
@@ -249,6 +251,9 @@ pub struct Motion {
     /// Neighbour skin as a fraction of the mean ball radius.
     #[serde(default = "default_skin")]
     pub skin: f64,
+    /// When the neighbour list is rebuilt: `"half_skin"` (the default) or `"pair_bound"`.
+    #[serde(default)]
+    pub neighbour_check: NeighborCheck,
     /// Steps between measurements used by stage conditions.
     #[serde(default = "default_measure_every")]
     pub measure_every: u64,
@@ -293,6 +298,7 @@ impl Default for Motion {
             gravity: [0.0; 3],
             rotation: RotationEntry::Auto,
             skin: default_skin(),
+            neighbour_check: NeighborCheck::default(),
             measure_every: default_measure_every(),
             density_scaling: default_density_scaling(),
         }
