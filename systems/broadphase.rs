@@ -31,9 +31,11 @@ pub struct NeighborSettings {
 }
 
 /// The rule that decides, from the balls' moves since the last rebuild, whether the list
-/// must be rebuilt. Both rules never miss a contact, so at a fixed time step they give the
-/// same bits; the automatic step is re-evaluated at each rebuild, so there the rule changes
-/// the run's path (docs/performance.md, "Twentieth session").
+/// must be rebuilt. Neither misses a contact, so at a fixed time step the balls move the
+/// same to the bit under both (a statistic summed over the table's rows, which hold other
+/// stale pairs, may differ in its last digit). The automatic step is re-evaluated at each
+/// rebuild, so there the rule changes the run's path (docs/performance.md, "Twentieth
+/// session").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NeighborCheck {
