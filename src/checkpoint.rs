@@ -49,8 +49,9 @@ pub const FILE_NAME: &str = "checkpoint.csbs";
 pub const MAGIC: [u8; 8] = *b"CSBDEMC\0";
 
 /// Version of the checkpoint layout this build writes and reads; bumped on any change to
-/// [`Checkpoint`] (or to [`SampleState`], which it embeds).
-pub const FORMAT_VERSION: u32 = 1;
+/// [`Checkpoint`] (or to [`SampleState`], which it embeds). 2: the stages' neighbour
+/// rebuilds.
+pub const FORMAT_VERSION: u32 = 2;
 
 /// One recorded table with owned column names (the live table uses static names).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

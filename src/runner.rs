@@ -209,8 +209,7 @@ pub struct RunPosition {
     /// Simulated time when the stage started, s.
     pub start_time: f64,
     /// Neighbour-list rebuilds before the stage started, so that a resumed stage reports
-    /// its own (0 in a checkpoint written before this field).
-    #[serde(default)]
+    /// its own.
     pub rebuilds_at_start: u64,
 }
 
@@ -227,7 +226,6 @@ pub struct StageRecord {
     pub wall_seconds: f64,
     /// Neighbour-list rebuilds in the stage: what the Verlet skin costs there, as PFC's and
     /// LAMMPS's neighbour statistics show it.
-    #[serde(default)]
     pub neighbour_rebuilds: u64,
 }
 

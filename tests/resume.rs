@@ -298,16 +298,32 @@ fn resume_refuses_a_missing_or_damaged_checkpoint_by_name() {
         "{err}"
     );
 
-    std::fs::write(
-        dir.join(CHECKPOINT),
-        b"CSBDEMC\0\x01\0\0\0garbage-garbage-garbage",
-    )
-    .unwrap();
+    let version = csbdem::checkpoint::FORMAT_VERSION;
+    let damaged = |v: u32| {
+        let mut b = b"CSBDEMC\0".to_vec();
+        b.extend_from_slice(&v.to_le_bytes());
+        b.extend_from_slice(b"garbage-garbage-garbage");
+        b
+    };
+    std::fs::write(dir.join(CHECKPOINT), damaged(version)).unwrap();
     let o = run(&["run", "--resume", dir.to_str().unwrap(), "--quiet"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains(&path), "{err}");
     assert!(err.contains("damaged") || err.contains("corrupt"), "{err}");
+
+    // a checkpoint of an older layout is refused with both versions named
+    std::fs::write(dir.join(CHECKPOINT), damaged(version - 1)).unwrap();
+    let o = run(&["run", "--resume", dir.to_str().unwrap(), "--quiet"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!(
+            "{path}: checkpoint format version {}, this build reads version {version}",
+            version - 1
+        )),
+        "{err}"
+    );
 
     let s = root().join("scenarios/two_ball_elastic.toml");
     let o = run(&[
