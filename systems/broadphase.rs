@@ -30,6 +30,17 @@ pub struct NeighborSettings {
     pub check: NeighborCheck,
 }
 
+/// Sets the skin, keeping the rebuild rule (the scenario's, which a sample does not carry).
+pub fn set_skin(world: &mut World, skin: f64) {
+    match world.get_resource_mut::<NeighborSettings>() {
+        Some(mut s) => s.skin = skin,
+        None => world.insert_resource(NeighborSettings {
+            skin,
+            check: NeighborCheck::default(),
+        }),
+    }
+}
+
 /// The rule that decides, from the balls' moves since the last rebuild, whether the list
 /// must be rebuilt. Neither misses a contact, so at a fixed time step the balls move the
 /// same to the bit under both (a statistic summed over the table's rows, which hold other
@@ -286,7 +297,7 @@ pub fn check_displacements(
                 position,
                 reference,
                 radius,
-                largest: ball_move,
+                largest: ball_move.max(wall_move),
             };
             radius.len() != position.len()
                 || unlisted_pair_may_touch(&moved, ends, wall_moves, skin, &mut list.fast)
@@ -297,7 +308,8 @@ pub fn check_displacements(
     list.travel = Some(ball_move);
 }
 
-/// Balls since the last rebuild: where they are, where they were, and the largest move.
+/// Balls since the last rebuild: where they are, where they were, and the largest move of
+/// any ball or wall.
 struct Moved<'a> {
     position: &'a [Position],
     reference: &'a [DVec3],
@@ -327,14 +339,12 @@ fn unlisted_pair_may_touch<I: Iterator<Item = (u32, WallPlane, f64)>>(
     skin: f64,
     fast: &mut Vec<(u32, f64)>,
 ) -> bool {
-    let wall_move = wall_moves().map(|w| w.2).fold(0.0, f64::max);
-    let largest = moved.largest.max(wall_move);
     // a pair's moves reaching `limit` puts each of them at `threshold` at least
     let limit = skin * (1.0 - PAIR_BOUND_MARGIN);
-    if largest >= limit {
+    if moved.largest >= limit {
         return true;
     }
-    let threshold = limit - largest;
+    let threshold = limit - moved.largest;
     fast.clear();
     for (i, (p, r)) in moved.position.iter().zip(moved.reference).enumerate() {
         let d2 = (p.0 - *r).length_squared();
@@ -1227,6 +1237,21 @@ mod tests {
         ContactEnds { a, b }
     }
 
+    /// A new skin (a restored sample's, or one set from the balls) keeps the scenario's rule.
+    #[test]
+    fn set_skin_keeps_the_rebuild_rule() {
+        let mut world = World::new();
+        set_skin(&mut world, 1.0);
+        assert_eq!(
+            world.resource::<NeighborSettings>().check,
+            NeighborCheck::HalfSkin
+        );
+        world.resource_mut::<NeighborSettings>().check = NeighborCheck::PairBound;
+        set_skin(&mut world, 2.0);
+        let s = *world.resource::<NeighborSettings>();
+        assert_eq!((s.skin, s.check), (2.0, NeighborCheck::PairBound));
+    }
+
     /// `unlisted_pair_may_touch` for balls of radius 1 and skin 1, moved from `reference`
     /// to `now`, with the table `ends` and walls `(id, plane, move)`.
     fn may_touch(
@@ -1241,6 +1266,7 @@ mod tests {
             .iter()
             .zip(reference)
             .map(|(p, r)| (*p - *r).length())
+            .chain(walls.iter().map(|w| w.2))
             .fold(0.0, f64::max);
         let moved = Moved {
             position: &position,

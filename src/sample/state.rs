@@ -29,7 +29,7 @@ use crate::components::*;
 use crate::resources::{Gravity, LocalDamping, ModelFeatures, SimClock, TimeStep};
 use crate::rng::SimRng;
 use crate::simulation::{BallBundle, Simulation};
-use crate::systems::broadphase::{NeighborList, NeighborSettings, build_adjacency};
+use crate::systems::broadphase::{NeighborList, NeighborSettings, build_adjacency, set_skin};
 use crate::systems::contact::model::ContactModels;
 use crate::systems::statistics::Measurements;
 use crate::table::single_chunk;
@@ -606,15 +606,7 @@ pub fn restore(sim: &mut Simulation, state: &SampleState) {
     world.insert_resource(build_adjacency(state.ball_count(), &c.ends, &walls));
     match &r.neighbors {
         Some(nb) => {
-            // the rule is the scenario's, not the sample's
-            let check = world
-                .get_resource::<NeighborSettings>()
-                .map(|s| s.check)
-                .unwrap_or_default();
-            world.insert_resource(NeighborSettings {
-                skin: nb.skin,
-                check,
-            });
+            set_skin(world, nb.skin);
             world.insert_resource(NeighborList {
                 reference: nb.reference.clone(),
                 wall_reference: nb.wall_reference.clone(),

@@ -9,7 +9,7 @@ use crate::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepR
 use crate::scenario::TableKind;
 use crate::simulation::{BallSpec, Simulation, WallSpec};
 use crate::systems::DemPlugins;
-use crate::systems::broadphase::{NeighborSettings, request_rebuild};
+use crate::systems::broadphase::{NeighborSettings, request_rebuild, set_skin};
 use crate::systems::contact::model::*;
 use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::output::recorders::{RecorderPlugin, Recorders};
@@ -287,15 +287,7 @@ pub fn set_skin_from_balls(sim: &mut Simulation, skin_factor: f64) {
         .iter(&sim.world)
         .fold((0.0, 0usize), |(s, n), r| (s + r.0, n + 1));
     if n > 0 {
-        let check = sim
-            .world
-            .get_resource::<NeighborSettings>()
-            .map(|s| s.check)
-            .unwrap_or_default();
-        sim.world.insert_resource(NeighborSettings {
-            skin: skin_factor * sum / n as f64,
-            check,
-        });
+        set_skin(&mut sim.world, skin_factor * sum / n as f64);
     }
 }
 
