@@ -476,6 +476,13 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         if r.every == 0 {
             return Err((format!("{k}.record[{i}].every"), "must be >= 1".into()));
         }
+        // the table's rows are the specimen's readings: without one nothing would be written
+        if r.table == TableKind::StressStrain && !specimen_defined(st, s) {
+            return Err((
+                format!("{k}.record[{i}].table"),
+                "\"stress_strain\" needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage".into(),
+            ));
+        }
     }
     if let Some(sn) = &st.snapshots {
         snapshots(sn, &format!("{k}.snapshots"), st, s)?;
