@@ -241,7 +241,7 @@ pub fn check_displacements(
     let mut wall_move = 0.0_f64;
     for (id, plane) in walls.iter() {
         match list.wall_reference.get(id.0 as usize).copied().flatten() {
-            Some(p0) => wall_move = wall_move.max((plane.point - p0).dot(plane.normal).abs()),
+            Some(p0) => wall_move = wall_move.max(wall_travel(plane, p0)),
             None => {
                 list.rebuild_requested = true;
                 return;
@@ -290,7 +290,7 @@ pub fn check_displacements(
             let wall_moves = || {
                 walls.iter().filter_map(|(id, plane)| {
                     let p0 = wall_reference.get(id.0 as usize).copied().flatten()?;
-                    Some((id.0, *plane, (plane.point - p0).dot(plane.normal).abs()))
+                    Some((id.0, *plane, wall_travel(plane, p0)))
                 })
             };
             let moved = Moved {
@@ -306,6 +306,12 @@ pub fn check_displacements(
         list.rebuild_requested = true;
     }
     list.travel = Some(ball_move);
+}
+
+/// How far a wall has moved along its normal since the rebuild put its point at `at_rebuild`
+/// (a wall slides in its own plane without changing any gap).
+fn wall_travel(plane: &WallPlane, at_rebuild: DVec3) -> f64 {
+    (plane.point - at_rebuild).dot(plane.normal).abs()
 }
 
 /// Balls since the last rebuild: where they are, where they were, and the largest move of
