@@ -161,8 +161,9 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Runs of the peer scene at each thread count, in rounds over the thread counts
-        /// (default: 1): the fastest run's figures are printed, so that a busy spell shorter
-        /// than the rounds does not set the speed-up; every run must end in the same state.
+        /// (default: 3, as the paper scene's at least three): the fastest run's figures are
+        /// printed, so that a busy spell shorter than the rounds does not set the speed-up;
+        /// every run must end in the same state.
         #[arg(long)]
         repeats: Option<u64>,
         /// Neighbour skin of the peer scene, m (default: LAMMPS's 3.3e-5 of `in.bench`);
@@ -503,7 +504,7 @@ fn bench(scene: BenchScene, threads: &[usize], options: &BenchOptions) -> ExitCo
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join("bench"));
     let skin = options.skin;
-    let repeats = options.repeats.unwrap_or(1);
+    let repeats = options.repeats.unwrap_or(PEER_REPEATS);
     if repeats == 0 {
         eprintln!("error: --repeats must be at least 1");
         return ExitCode::from(2);
@@ -679,6 +680,11 @@ struct PeerBench {
     /// Copies of the packing along each axis.
     copies: u32,
 }
+
+/// Runs of the peer scene at each thread count unless `--repeats` says otherwise: the
+/// fastest of three, as the paper scene takes, so that one busy spell of a shared machine
+/// does not set the printed speed-up.
+const PEER_REPEATS: u64 = 3;
 
 /// `csbdem bench --scene peer`: the LAMMPS peer scene at each thread count, `repeats` times in
 /// rounds over the thread counts, then the fastest run of each, and the speed-up over one

@@ -239,6 +239,18 @@ fn peer_bench_repeats_print_the_fastest_run_and_the_speed_up() {
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--repeats must be at least 1"));
 }
 
+/// Without `--repeats` the peer scene runs three times at each thread count and prints the
+/// fastest, as the paper scene does: one busy spell of a shared machine must not set the
+/// printed speed-up.
+#[test]
+fn peer_bench_takes_the_fastest_of_three_runs_by_default() {
+    let text = peer_bench(
+        "peer_default_repeats",
+        &["--threads", "1", "--steps", "2", "--warmup", "1"],
+    );
+    assert!(text.contains("csbdem_peer_t1_repeats=3 ("), "{text}");
+}
+
 /// `--copies 2` times the peer scene on eight copies of its packing in a box twice as wide,
 /// and says so; a count outside 1 to 3 is refused before any work, naming the range.
 #[test]
@@ -253,6 +265,8 @@ fn peer_bench_copies_time_the_repeated_packing() {
             "--steps",
             "2",
             "--warmup",
+            "1",
+            "--repeats",
             "1",
         ],
     );
