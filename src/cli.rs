@@ -34,6 +34,10 @@ pub struct BatchArgs {
     /// No progress lines.
     #[arg(long)]
     pub quiet: bool,
+    /// Write into an output folder that already holds files (as `run --force`); without it
+    /// such a folder is refused, so an earlier batch is never overwritten by accident.
+    #[arg(long)]
+    pub force: bool,
 }
 
 impl BatchArgs {
@@ -47,15 +51,24 @@ impl BatchArgs {
     }
 
     /// `--out`, or `out/<scenario name>_<suffix>` (the scenario is loaded with `--set` for
-    /// its name, so a bad file or key is reported here).
+    /// its name, so a bad file or key is reported here); a folder that holds files needs
+    /// `--force`.
     fn out_dir(&self, scenario_path: &std::path::Path, suffix: &str) -> Result<PathBuf, String> {
         let name = scenario::load(scenario_path, &self.set)
             .map_err(|e| e.to_string())?
             .name();
-        Ok(self
+        let out = self
             .out
             .clone()
-            .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_{suffix}"))))
+            .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_{suffix}")));
+        runner::check_output_folder(&out, self.force).map_err(|e| match e {
+            runner::RunError::OutputExists(dir) => format!(
+                "the output folder {} already holds files; give --force to overwrite them, or --out for another folder",
+                dir.display()
+            ),
+            other => other.to_string(),
+        })?;
+        Ok(out)
     }
 }
 

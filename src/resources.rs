@@ -47,7 +47,9 @@ impl Default for TimeStep {
     }
 }
 
-/// Body force per unit mass, m/s^2.
+/// Body force per unit of the balls' inertial mass, m/s^2: gravity divided by the density
+/// scaling, so that a scaled mass still weighs what the material's mass weighs (the scaling
+/// changes inertia, not the load).
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Gravity(pub DVec3);
 

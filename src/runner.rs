@@ -73,6 +73,8 @@ pub enum RunError {
     },
     /// The output folder already holds files and neither `--force` nor `--resume` was given.
     OutputExists(PathBuf),
+    /// The output path names a file, not a folder.
+    OutputNotFolder(PathBuf),
     /// A checkpoint could not be read or does not fit this build (names the file).
     Checkpoint(String),
 }
@@ -98,6 +100,11 @@ impl std::fmt::Display for RunError {
                 "the output folder {} already holds files; give --force to overwrite them, --out for another folder, or --resume {} to continue its checkpoint",
                 dir.display(),
                 dir.display()
+            ),
+            RunError::OutputNotFolder(path) => write!(
+                f,
+                "the output path {} is a file, not a folder: give --out a folder",
+                path.display()
             ),
             RunError::Checkpoint(e) => write!(f, "{e}"),
         }
@@ -126,6 +133,9 @@ pub fn interrupt_requested() -> bool {
 /// Refuses an output folder that exists and is not empty, unless `force`: outputs of an
 /// earlier run are never overwritten by accident.
 pub fn check_output_folder(dir: &Path, force: bool) -> Result<(), RunError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(RunError::OutputNotFolder(dir.into()));
+    }
     if force {
         return Ok(());
     }
@@ -158,14 +168,16 @@ fn pool_and_folder(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
 /// folder by an earlier run is removed first, so `--resume` never continues a stale one.
 pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
     let pool = pool_and_folder(opts)?;
-    let stale = opts.out_dir.join(checkpoint::FILE_NAME);
-    if stale.exists() {
-        std::fs::remove_file(&stale)
-            .map_err(|e| RunError::Io(format!("cannot remove {}: {e}", stale.display())))?;
-    }
     let threads = pool.current_num_threads();
     pool.install(|| {
+        // built first: a scenario that cannot start (a missing sample file) leaves an earlier
+        // run's checkpoint where it was
         let mut sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
+        let stale = opts.out_dir.join(checkpoint::FILE_NAME);
+        if stale.exists() {
+            std::fs::remove_file(&stale)
+                .map_err(|e| RunError::Io(format!("cannot remove {}: {e}", stale.display())))?;
+        }
         if opts.timing {
             sim.add_plugin(StepTimingPlugin);
         }
@@ -449,7 +461,13 @@ fn run_stage(
     pause: &mut impl FnMut(&mut Simulation, u64) -> Result<(), RunError>,
 ) -> Result<u64, RunError> {
     let (until, name, t0) = (stage.until, stage.name, stage.t0);
-    let budget = stage.max_steps.or(until.steps).unwrap_or(DEFAULT_MAX_STEPS);
+    // a step count below the budget ends the stage; above it, the budget stops it as it
+    // stops any condition not met (so `--set` of a short `until` keeps the file's budget)
+    let budget = match (until.steps, stage.max_steps) {
+        (Some(n), Some(m)) => n.min(m),
+        (Some(n), None) => n,
+        (None, m) => m.unwrap_or(DEFAULT_MAX_STEPS),
+    };
     let mut first_ratio: Option<f64> = None;
     for k in stage.k0 + 1..=budget {
         sim.step().map_err(RunError::Unstable)?;
@@ -460,7 +478,7 @@ fn run_stage(
         }
         pause(sim, k)?;
     }
-    if until.steps.is_some() {
+    if until.steps.is_some_and(|n| n <= budget) {
         return Ok(budget);
     }
     Err(RunError::StageBudget {
@@ -501,7 +519,10 @@ fn condition(
         let e = crate::systems::loading::read_specimen(&mut sim.world)
             .map(|r| r.strain)
             .unwrap_or(0.0);
-        return (e >= target * (1.0 - TARGET_TOLERANCE), e / target);
+        // compression is positive; a negative target is an extension
+        let reach = target * (1.0 - TARGET_TOLERANCE);
+        let done = if target > 0.0 { e >= reach } else { e <= reach };
+        return (done, e / target);
     }
     if let Some(n) = until.cycles {
         let done = sim

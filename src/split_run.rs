@@ -82,6 +82,8 @@ pub fn run_tail(
         crate::systems::broadphase::request_rebuild(&mut sim.world);
     }
     build::apply_motion(&mut sim, &full.motion, sample_density_scaling);
+    // the sample's gravity acted on its own masses; these now carry the full run's scaling
+    sim.world.insert_resource(full.motion.body_force());
     // a damping set by a stage up to the split stays in force, as in a whole run
     sim.world
         .insert_resource(LocalDamping(damping_in_force(full, split)));

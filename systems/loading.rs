@@ -37,7 +37,7 @@ pub struct SpecimenReading {
 #[derive(Resource, Default)]
 struct PlatenEntities(Vec<(WallId, Entity)>);
 
-fn platen(world: &mut World, id: WallId) -> Option<(WallPlane, WallForce)> {
+fn platen(world: &mut World, id: WallId) -> Option<(WallPlane, WallForce, WallVelocity)> {
     let cached = world
         .get_resource::<PlatenEntities>()
         .and_then(|c| c.0.iter().find(|(w, _)| *w == id).map(|(_, e)| *e))
@@ -56,22 +56,44 @@ fn platen(world: &mut World, id: WallId) -> Option<(WallPlane, WallForce)> {
     Some((
         *world.get::<WallPlane>(entity)?,
         *world.get::<WallForce>(entity)?,
+        world
+            .get::<WallVelocity>(entity)
+            .copied()
+            .unwrap_or_default(),
     ))
 }
 
 /// The platen gap measured along the bottom platen's normal, m.
 pub fn platen_gap(world: &mut World, top: WallId, bottom: WallId) -> Option<f64> {
-    let (t, _) = platen(world, top)?;
-    let (b, _) = platen(world, bottom)?;
+    let (t, _, _) = platen(world, top)?;
+    let (b, _, _) = platen(world, bottom)?;
     Some((t.point - b.point).dot(b.normal))
 }
 
 /// Reads strain and stress of the specimen now (forces as of the last accumulation).
 pub fn read_specimen(world: &mut World) -> Option<SpecimenReading> {
+    reading(world, 0.0)
+}
+
+/// Reads the specimen as the step's forces saw it: the forces are evaluated before the
+/// platens move in `Integrate`, so each platen is taken back by its move of this step, and
+/// strain and stress describe one state (for records written after the step).
+pub fn read_specimen_at_forces(world: &mut World) -> Option<SpecimenReading> {
+    let dt = world.get_resource::<crate::resources::TimeStep>()?.dt;
+    reading(world, dt)
+}
+
+/// The reading with each platen moved back by its velocity times `back` seconds.
+fn reading(world: &mut World, back: f64) -> Option<SpecimenReading> {
     let spec = world.get_resource::<Specimen>()?.clone();
-    let (tp, tf) = platen(world, spec.top)?;
-    let (bp, bf) = platen(world, spec.bottom)?;
-    let gap = (tp.point - bp.point).dot(bp.normal);
+    let (tp, tf, tv) = platen(world, spec.top)?;
+    let (bp, bf, bv) = platen(world, spec.bottom)?;
+    let (top_point, bottom_point) = if back == 0.0 {
+        (tp.point, bp.point)
+    } else {
+        (tp.point - tv.0 * back, bp.point - bv.0 * back)
+    };
+    let gap = (top_point - bottom_point).dot(bp.normal);
     // balls push a platen against its normal: compression = -F . n
     let top_force = -tf.0.dot(tp.normal);
     let bottom_force = -bf.0.dot(bp.normal);

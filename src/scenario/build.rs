@@ -5,7 +5,7 @@ use glam::DVec3;
 
 use super::*;
 use crate::components::*;
-use crate::resources::{Gravity, LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
+use crate::resources::{LocalDamping, ModelFeatures, TimeStep, TimeStepRule};
 use crate::scenario::TableKind;
 use crate::simulation::{BallSpec, Simulation, WallSpec};
 use crate::systems::DemPlugins;
@@ -15,7 +15,7 @@ use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::output::recorders::{RecorderPlugin, Recorders};
 use crate::systems::output::report::Report;
 use crate::systems::packing::{
-    PackSpec, bond_contacts, coordination_number, expected_ball_count, start_packing,
+    bond_contacts, coordination_number, expected_ball_count, start_packing,
 };
 
 /// The law a file entry describes.
@@ -142,8 +142,7 @@ pub fn simulation(s: &Scenario) -> Simulation {
         rule,
         critical: f64::INFINITY,
     });
-    sim.world
-        .insert_resource(Gravity(DVec3::from_array(s.motion.gravity)));
+    sim.world.insert_resource(s.motion.body_force());
     sim.world
         .insert_resource(LocalDamping(s.motion.local_damping));
     sim.world
@@ -228,6 +227,16 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         let path = base.join(rel);
         let balls = crate::sample::read_xyzr(&path)
             .map_err(|e| ScenarioError::new(&file, "bodies.xyzr", e.to_string()))?;
+        if balls.is_empty() {
+            return Err(ScenarioError::new(
+                &file,
+                "bodies.xyzr",
+                format!(
+                    "{}: holds no balls (one `x y z r` line a ball)",
+                    path.display()
+                ),
+            ));
+        }
         let density = s.motion.inertial_density(s.bodies.density.unwrap_or(1.0));
         sim.spawn_balls(
             crate::bench::spatial_order(balls)
@@ -301,12 +310,21 @@ pub fn apply_stage_start(
     let k = format!("stage[{index}]");
     // the servo drives a wall only in stages that ask for it
     crate::systems::servo::stop_servo(&mut sim.world);
-    for a in &st.ball_velocity {
+    for (i, a) in st.ball_velocity.iter().enumerate() {
         let mut q = sim.world.query::<(&BallId, &mut Velocity)>();
+        let (mut found, mut balls) = (false, 0usize);
         for (id, mut v) in q.iter_mut(&mut sim.world) {
+            balls += 1;
             if id.0 == a.ball {
                 v.0 = DVec3::from_array(a.velocity);
+                found = true;
             }
+        }
+        if !found {
+            return Err((
+                format!("{k}.ball_velocity[{i}].ball"),
+                format!("no ball {}: the scene holds {balls} balls", a.ball),
+            ));
         }
     }
     for (i, a) in st.wall_velocity.iter().enumerate() {
@@ -337,18 +355,7 @@ pub fn apply_stage_start(
         crate::systems::contact::refresh_stiffness(&mut sim.world);
     }
     if let Some(p) = &st.pack {
-        let spec = PackSpec {
-            box_edge: p.box_edge,
-            radius_min: p.radius_min,
-            radius_max: p.radius_max,
-            scale: p.scale,
-            porosity: p.porosity,
-            insertion_fraction: p.insertion_fraction,
-            candidates: p.candidates,
-            grow_steps: p.grow_steps,
-            grow_increments: p.grow_increments,
-            density: s.motion.inertial_density(s.bodies.density.unwrap_or(1.0)),
-        };
+        let spec = p.spec(s.motion.inertial_density(s.bodies.density.unwrap_or(1.0)));
         let n = start_packing(sim, &spec);
         set_skin_from_balls(sim, s.motion.skin);
         let mut report = sim.world.resource_mut::<Report>();

@@ -239,7 +239,7 @@ pub struct Motion {
     /// `"auto"` or a fixed step in seconds.
     #[serde(default = "default_time_step")]
     pub time_step: TimeStepEntry,
-    /// Safety factor of the automatic step, (0, 1].
+    /// Safety factor of the automatic step, [1e-6, 1]; only with `time_step = "auto"`.
     #[serde(default = "default_safety")]
     pub safety: f64,
     /// Gravity, m/s^2.
@@ -259,7 +259,7 @@ pub struct Motion {
     pub measure_every: u64,
     /// Density scaling for quasi-static runs: every ball's inertial mass (and moment of
     /// inertia) is multiplied by this factor, so the automatic time step grows by its square
-    /// root. 1 (the default) is off. Measure its effect before trusting it
+    /// root; gravity's load stays the material's weight. 1 (the default) is off. Measure its effect before trusting it
     /// (docs/speed-vs-error.md).
     #[serde(default = "default_density_scaling")]
     pub density_scaling: f64,
@@ -273,6 +273,12 @@ impl Motion {
     /// The density balls are given their mass with: the material's, times the scaling.
     pub fn inertial_density(&self, density: f64) -> f64 {
         density * self.density_scaling
+    }
+
+    /// Gravity on balls whose masses carry this scaling: `g / density_scaling` on the
+    /// inertial mass, so the weight is the material's.
+    pub fn body_force(&self) -> crate::resources::Gravity {
+        crate::resources::Gravity(glam::DVec3::from_array(self.gravity) / self.density_scaling)
     }
 }
 
@@ -387,7 +393,7 @@ pub struct PackEntry {
     /// Target porosity, [0.2, 0.9].
     #[serde(default = "default_porosity")]
     pub porosity: f64,
-    /// Radius at insertion over the final radius, (0, 1].
+    /// Radius at insertion over the final radius, [0.05, 1].
     #[serde(default = "default_insertion")]
     pub insertion_fraction: f64,
     /// Random candidates per ball (the least overlapping is kept).
@@ -399,6 +405,24 @@ pub struct PackEntry {
     /// Equal growth increments within `grow_steps`.
     #[serde(default = "default_grow_increments")]
     pub grow_increments: u32,
+}
+
+impl PackEntry {
+    /// The packing this entry asks for, with balls of inertial density `density`.
+    pub fn spec(&self, density: f64) -> crate::systems::packing::PackSpec {
+        crate::systems::packing::PackSpec {
+            box_edge: self.box_edge,
+            radius_min: self.radius_min,
+            radius_max: self.radius_max,
+            scale: self.scale,
+            porosity: self.porosity,
+            insertion_fraction: self.insertion_fraction,
+            candidates: self.candidates,
+            grow_steps: self.grow_steps,
+            grow_increments: self.grow_increments,
+            density,
+        }
+    }
 }
 
 fn default_box_edge() -> f64 {

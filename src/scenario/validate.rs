@@ -68,6 +68,16 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
             "give one source of balls: `balls`, `sample` or `xyzr`".into(),
         ));
     }
+    if s.bodies.sample.is_some() && !s.bodies.walls.is_empty() {
+        return Err((
+            "bodies.walls".into(),
+            "a sample brings its own walls: list walls only with `balls`, `xyzr` or no balls"
+                .into(),
+        ));
+    }
+    if let Some(n) = &s.name {
+        plain_name("name", n, "it names the output folder `out/<name>`")?;
+    }
     if s.bodies.xyzr.is_some() && s.bodies.density.is_none() {
         return Err((
             "bodies.density".into(),
@@ -95,6 +105,13 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
         let n = glam::DVec3::from_array(w.normal).length();
         if n == 0.0 {
             return Err((format!("{k}.normal"), "must not be the zero vector".into()));
+        }
+        if !n.is_finite() {
+            return Err((
+                format!("{k}.normal"),
+                "its length overflows a number: give a normal of moderate size (it is normalised)"
+                    .into(),
+            ));
         }
         if !names.insert(w.name.clone()) {
             return Err((
@@ -143,7 +160,151 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
         }
         stage(st, &k, s)?;
     }
+    one_packing(s)?;
+    if s.bodies.sample.is_none() {
+        walls_by_stage(s)?;
+    }
     Ok(())
+}
+
+/// A name used as one path component: not empty, no separator, not `.` or `..`.
+fn plain_name(key: &str, v: &str, why: &str) -> Result<(), Failure> {
+    if v.is_empty() || v == "." || v == ".." || v.contains('/') || v.contains('\\') {
+        return Err((
+            key.into(),
+            format!("`{v}`: give a plain name (not empty, no `/` or `\\`, not `.` or `..`); {why}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The packing box's walls, in the order `box_walls` makes them.
+const BOX_WALLS: [&str; 6] = ["x-", "x+", "y-", "y+", "z-", "z+"];
+
+/// At most one stage packs, and the box's walls do not share a name with a listed wall:
+/// a second box would hold walls with the names of the first.
+fn one_packing(s: &Scenario) -> Result<(), Failure> {
+    let mut packs = s
+        .stages
+        .iter()
+        .enumerate()
+        .filter(|(_, st)| st.pack.is_some());
+    let Some((first, _)) = packs.next() else {
+        return Ok(());
+    };
+    if let Some((second, _)) = packs.next() {
+        return Err((
+            format!("stage[{second}].pack"),
+            format!(
+                "stage[{first}] packs already: one stage may pack (a second box of walls would repeat the first's names)"
+            ),
+        ));
+    }
+    for (i, w) in s.bodies.walls.iter().enumerate() {
+        if BOX_WALLS.contains(&w.name.as_str()) {
+            return Err((
+                format!("bodies.walls[{i}].name"),
+                format!(
+                    "`{}` names a wall of the packing box of stage[{first}] (x-, x+, y-, y+, z-, z+): give another name",
+                    w.name
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Follows the walls through the stages, in the order a stage applies its actions (wall
+/// velocities and removals, then packing, then the specimen and the servo), so that a wall
+/// name that will not exist is refused before any stage runs, not minutes into the run.
+/// Only for scenes whose walls are all known here (not from a sample file).
+fn walls_by_stage(s: &Scenario) -> Result<(), Failure> {
+    let mut present: Vec<String> = s.bodies.walls.iter().map(|w| w.name.clone()).collect();
+    let unknown = |present: &[String], name: &str| -> String {
+        format!(
+            "no wall named `{name}` at this stage; walls present: [{}]",
+            present.join(", ")
+        )
+    };
+    // the platens of the specimen in force, and whether one of them has been removed since
+    let mut specimen: Option<(&SpecimenEntry, Option<String>)> = None;
+    for (i, st) in s.stages.iter().enumerate() {
+        let k = format!("stage[{i}]");
+        for (j, a) in st.wall_velocity.iter().enumerate() {
+            if !present.contains(&a.wall) {
+                return Err((
+                    format!("{k}.wall_velocity[{j}].wall"),
+                    unknown(&present, &a.wall),
+                ));
+            }
+        }
+        for (j, name) in st.remove_walls.iter().enumerate() {
+            let Some(at) = present.iter().position(|w| w == name) else {
+                return Err((format!("{k}.remove_walls[{j}]"), unknown(&present, name)));
+            };
+            present.remove(at);
+            if let Some((sp, gone)) = &mut specimen
+                && (sp.top == *name || sp.bottom == *name)
+                && gone.is_none()
+            {
+                *gone = Some(name.clone());
+            }
+        }
+        if st.pack.is_some() {
+            present.extend(BOX_WALLS.iter().map(|w| w.to_string()));
+        }
+        if let Some(sp) = &st.specimen {
+            for (key, name) in [("top", &sp.top), ("bottom", &sp.bottom)] {
+                if !present.contains(name) {
+                    return Err((format!("{k}.specimen.{key}"), unknown(&present, name)));
+                }
+            }
+            specimen = Some((sp, None));
+        }
+        if let Some(sv) = &st.servo {
+            if !present.contains(&sv.wall) {
+                return Err((format!("{k}.servo.wall"), unknown(&present, &sv.wall)));
+            }
+            if let Some((sp, _)) = &specimen
+                && sv.wall != sp.top
+                && sv.wall != sp.bottom
+            {
+                return Err((
+                    format!("{k}.servo.wall"),
+                    format!(
+                        "`{}` is not a platen of the specimen (top `{}`, bottom `{}`): the servo drives a platen by the specimen's stress",
+                        sv.wall, sp.top, sp.bottom
+                    ),
+                ));
+            }
+        }
+        if let Some((_, Some(gone))) = &specimen
+            && let Some(key) = specimen_use(st)
+        {
+            return Err((
+                format!("{k}.{key}"),
+                format!(
+                    "needs the specimen, but its platen `{gone}` was removed in an earlier stage or this one: define a new `specimen` in this stage"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The first key of a stage that reads the specimen, if any.
+fn specimen_use(st: &Stage) -> Option<&'static str> {
+    if st.until.as_ref().is_some_and(|u| u.strain.is_some()) {
+        Some("until.strain")
+    } else if st.servo.is_some() {
+        Some("servo")
+    } else if st.record.iter().any(|r| r.table == TableKind::StressStrain) {
+        Some("record")
+    } else if st.snapshots.is_some() {
+        Some("snapshots")
+    } else {
+        None
+    }
 }
 
 fn hooke_history(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
@@ -236,6 +397,12 @@ fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
                 "give either `emod` (with `kratio`) or `kn`, not both".into(),
             ));
         }
+        (None, None) if m.model == ModelKind::HookeHistory => {
+            return Err((
+                format!("{k}.kn"),
+                "missing: hooke_history needs `kn` (N/m)".into(),
+            ));
+        }
         (None, None) => {
             return Err((
                 format!("{k}.emod"),
@@ -313,6 +480,12 @@ fn model(m: &ContactModelEntry, k: &str) -> Result<(), Failure> {
                     false,
                 )?;
             }
+            (Some(_), None, Some(_)) => {
+                return Err((
+                    format!("{k}.eps_ysc_factor"),
+                    "maps `eps_ysc` to eps_y; with `eps_y` given directly leave it out".into(),
+                ));
+            }
             (None, Some(_), None) => {
                 return Err((
                     format!("{k}.eps_ysc_factor"),
@@ -356,6 +529,12 @@ fn output(o: &OutputSection) -> Result<(), Failure> {
 fn motion(m: &Motion) -> Result<(), Failure> {
     in_range("motion.local_damping", m.local_damping, 0.0, 1.0, true)?;
     in_range("motion.safety", m.safety, 1e-6, 1.0, false)?;
+    if matches!(m.time_step, TimeStepEntry::Fixed(_)) && m.safety != default_safety() {
+        return Err((
+            "motion.safety".into(),
+            "scales the automatic step; with a fixed `time_step` it does nothing: leave it out or set `time_step = \"auto\"`".into(),
+        ));
+    }
     vector("motion.gravity", m.gravity)?;
     positive("motion.skin", m.skin)?;
     in_range("motion.density_scaling", m.density_scaling, 1.0, 1e6, false)?;
@@ -379,10 +558,19 @@ fn motion(m: &Motion) -> Result<(), Failure> {
 
 fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     let nballs = s.bodies.balls.len() as u32;
+    // ids are known here only when every ball is listed: balls from a file or a packing
+    // are counted when the stage starts
+    let listed_only = s.bodies.sample.is_none()
+        && s.bodies.xyzr.is_none()
+        && !s
+            .stages
+            .iter()
+            .take_while(|o| o.name != st.name)
+            .any(|o| o.pack.is_some());
     for (i, a) in st.ball_velocity.iter().enumerate() {
         let kk = format!("{k}.ball_velocity[{i}]");
         vector(&format!("{kk}.velocity"), a.velocity)?;
-        if a.ball >= nballs {
+        if listed_only && a.ball >= nballs {
             return Err((
                 format!("{kk}.ball"),
                 format!("no ball {}: the scene lists {nballs} balls", a.ball),
@@ -429,6 +617,15 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
                 "balls this large do not fit the box (2 diameters per edge at least)".into(),
             ));
         }
+        let expected = crate::systems::packing::expected_ball_count(&p.spec(1.0));
+        if expected > MAX_PACKED_BALLS {
+            return Err((
+                format!("{kk}.box_edge"),
+                format!(
+                    "the packing would make about {expected:.3e} balls, above the allowed {MAX_PACKED_BALLS:.0e}: a smaller box or a larger scale"
+                ),
+            ));
+        }
         if p.candidates == 0 || p.grow_steps == 0 || p.grow_increments == 0 {
             return Err((
                 kk.to_string(),
@@ -452,15 +649,26 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     if let Some(sp) = &st.specimen {
         positive(&format!("{k}.specimen.area"), sp.area)?;
     }
-    if let Some(f) = &st.save_sample
-        && (f.is_empty() || f.contains('/') || f.contains('\\'))
-    {
-        return Err((
-            format!("{k}.save_sample"),
-            format!("`{f}`: give a plain file name; it is written in the output folder"),
-        ));
+    if let Some(f) = &st.save_sample {
+        plain_name(
+            &format!("{k}.save_sample"),
+            f,
+            "it is written in the output folder",
+        )?;
+        // the run's own files (tables, charts, summary, checkpoint) never end in `.csbs`,
+        // except the checkpoint, which `--resume` must find as it wrote it
+        if !f.ends_with(".csbs") || f == crate::checkpoint::FILE_NAME {
+            return Err((
+                format!("{k}.save_sample"),
+                format!(
+                    "`{f}`: a sample file's name ends in `.csbs` and is not `{}` (the run's checkpoint)",
+                    crate::checkpoint::FILE_NAME
+                ),
+            ));
+        }
     }
     if let Some(b) = &st.bond {
+        bond_model(st, k, s)?;
         finite(&format!("{k}.bond.gap_tolerance"), b.gap_tolerance)?;
         if b.gap_tolerance < 0.0 {
             return Err((
@@ -475,6 +683,15 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     for (i, r) in st.record.iter().enumerate() {
         if r.every == 0 {
             return Err((format!("{k}.record[{i}].every"), "must be >= 1".into()));
+        }
+        if let Some(j) = st.record[..i].iter().position(|o| o.table == r.table) {
+            return Err((
+                format!("{k}.record[{i}].table"),
+                format!(
+                    "{:?} is recorded already by record[{j}]: one entry a table",
+                    r.table
+                ),
+            ));
         }
         // the table's rows are the specimen's readings: without one nothing would be written
         if r.table == TableKind::StressStrain && !specimen_defined(st, s) {
@@ -522,6 +739,12 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         }
         if let Some(x) = u.strain {
             in_range(&format!("{k}.until.strain"), x, -1.0, 1.0, true)?;
+            if x == 0.0 {
+                return Err((
+                    format!("{k}.until.strain"),
+                    "0 holds at once: give a strain in [-1, 1) other than 0 (compression positive, extension negative)".into(),
+                ));
+            }
             if !specimen_defined(st, s) {
                 return Err((format!("{k}.until.strain"), "needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage".into()));
             }
@@ -533,7 +756,54 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     if st.max_steps == Some(0) {
         return Err((format!("{k}.max_steps"), "must be >= 1".into()));
     }
+    if st.until.is_none() {
+        // a stage without a condition takes no steps: what acts over steps has no effect
+        let idle = [
+            ("max_steps", st.max_steps.is_some()),
+            ("record", !st.record.is_empty()),
+            ("snapshots", st.snapshots.is_some()),
+            ("servo", st.servo.is_some()),
+        ];
+        if let Some((key, _)) = idle.iter().find(|(_, set)| *set) {
+            return Err((
+                format!("{k}.{key}"),
+                "acts over steps, and a stage without `until` takes none: add an `until` condition"
+                    .into(),
+            ));
+        }
+    }
     Ok(())
+}
+
+/// The most balls a packing may make: far above any sample this machine holds (about 4 KB
+/// a ball), so that a unit slip in `box_edge` is refused, not a memory exhaustion.
+const MAX_PACKED_BALLS: f64 = 1e8;
+
+/// A bond acts only under a bonded ball-ball model: the one in force at this stage or one
+/// that a later stage switches to.
+fn bond_model(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
+    let bonded =
+        |m: &ContactModelEntry| matches!(m.model, ModelKind::LinearContactBond | ModelKind::Csb);
+    let index = s.stages.iter().position(|o| o.name == st.name).unwrap_or(0);
+    fn switch(o: &Stage) -> Option<&ContactModelEntry> {
+        o.contact.as_ref().and_then(|c| c.ball_ball.as_ref())
+    }
+    let in_force = s.stages[..=index]
+        .iter()
+        .rev()
+        .find_map(switch)
+        .or(s.contact.ball_ball.as_ref());
+    let later = s.stages[index + 1..].iter().filter_map(switch).any(bonded);
+    if in_force.is_some_and(bonded) || later {
+        return Ok(());
+    }
+    let name = in_force.map_or("no".to_string(), |m| format!("{:?}", m.model));
+    Err((
+        format!("{k}.bond"),
+        format!(
+            "the ball-ball model in force is {name}, which carries no bond, and no later stage switches to `linear_contact_bond` or `csb`: a bond would do nothing"
+        ),
+    ))
 }
 
 /// Whether this stage or an earlier one defines the specimen.

@@ -130,7 +130,7 @@ pub fn record_tables(world: &mut World) {
         table.rows.extend(rows);
     }
     if due(world, TableKind::StressStrain)
-        && let Some(row) = stress_strain_row(world, clock.time)
+        && let Some(row) = stress_strain_row(world, t_force)
     {
         world
             .resource_mut::<Recorders>()
@@ -165,8 +165,10 @@ pub fn record_tables(world: &mut World) {
     }
 }
 
+/// A row of the specimen as the step's forces saw it: strain from the platens before this
+/// step moved them, at the forces' time, so that a row's strain and stress are one state.
 fn stress_strain_row(world: &mut World, time: f64) -> Option<Vec<f64>> {
-    let r = crate::systems::loading::read_specimen(world)?;
+    let r = crate::systems::loading::read_specimen_at_forces(world)?;
     let m = crate::systems::statistics::measure(world);
     Some(vec![
         r.strain,

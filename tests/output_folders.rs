@@ -1,0 +1,105 @@
+//! Output folders lose nothing by accident: `--out` naming a file is refused as bad input, a
+//! batch command (sweep, calibrate, study) refuses a folder that holds files unless given
+//! `--force`, and a run that cannot start leaves an earlier run's checkpoint in place.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_csbdem"))
+}
+
+fn scenario() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_csb.toml")
+}
+
+/// A fresh, empty folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("output-folders-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    dir
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn out_naming_a_file_is_refused_as_bad_input() {
+    let dir = scratch("file");
+    let file = dir.join("afile");
+    std::fs::write(&file, "kept").expect("a file");
+    let o = bin()
+        .args(["run", "--quiet", "--out"])
+        .arg(&file)
+        .arg(scenario())
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("is a file, not a folder: give --out a folder"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(std::fs::read_to_string(&file).expect("still there"), "kept");
+}
+
+#[test]
+fn a_sweep_into_a_folder_that_holds_files_needs_force() {
+    let dir = scratch("sweep");
+    std::fs::write(dir.join("earlier.txt"), "an earlier batch").expect("a file");
+    let sweep = |force: bool| {
+        let mut c = bin();
+        c.arg("sweep")
+            .arg(scenario())
+            .args([
+                "--param",
+                "contact.ball_ball.rsc=0.2",
+                "--jobs",
+                "1",
+                "--quiet",
+            ])
+            .arg("--out")
+            .arg(&dir);
+        if force {
+            c.arg("--force");
+        }
+        c.output().expect("csbdem runs")
+    };
+    let o = sweep(false);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("already holds files; give --force to overwrite them"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!dir.join("sweep.csv").exists(), "nothing ran");
+    let o = sweep(true);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dir.join("sweep.csv").exists());
+}
+
+/// The checkpoint of a stopped run is removed by a fresh run into its folder, but only once
+/// the fresh run has been built: a scenario that cannot start keeps it.
+#[test]
+fn a_run_that_cannot_start_keeps_the_folder_s_checkpoint() {
+    let dir = scratch("checkpoint");
+    let checkpoint = dir.join("checkpoint.csbs");
+    std::fs::write(&checkpoint, "an earlier run's checkpoint").expect("a file");
+    let o = bin()
+        .args(["run", "--quiet", "--force", "--out"])
+        .arg(&dir)
+        .arg(scenario())
+        .args([
+            "--set",
+            "bodies.balls=[]",
+            "--set",
+            "bodies.sample=\"missing.csbs\"",
+        ])
+        .output()
+        .expect("csbdem runs");
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("bodies.sample"), "{}", stderr(&o));
+    assert!(checkpoint.exists(), "the checkpoint is kept");
+}
