@@ -1,5 +1,11 @@
 //! Stress-controlled platen (spec Section 7, cyclic loading): a servo sets a wall's velocity
-//! every step so that the stress the balls exert on it follows a target function of time.
+//! every step so that the specimen's axial stress follows a target function of time.
+//!
+//! The measured stress is the spec's axial stress, the mean of the two platens' forces over
+//! the area, when the driven wall is a platen of the specimen (as a scenario requires), and
+//! the driven wall's own stress otherwise. The far platen feels a move of the driven one
+//! only after the sample has carried it, so the immediate response is half the own wall's;
+//! the quasi-static response, which sets the lag behind a moving target, is the same.
 //!
 //! The rule is PFC's servo: `v = G (sigma_target - sigma_measured)` along the wall normal
 //! (the normal points into the sample, so a stress below target moves the wall toward it),
@@ -88,7 +94,7 @@ pub struct ServoControl {
     pub active: bool,
     /// The target used in the last step, Pa (NaN before the first).
     pub last_target: f64,
-    /// The wall stress measured in the last step, Pa.
+    /// The stress measured in the last step, Pa (the specimen's axial stress).
     pub last_measured: f64,
     /// The wall speed set in the last step along the normal, m/s.
     pub last_speed: f64,
@@ -162,7 +168,21 @@ pub fn servo_walls(
     adjacency: Res<ContactAdjacency>,
     clock: Res<SimClock>,
     time_step: Res<TimeStep>,
+    specimen: Option<Res<crate::systems::loading::Specimen>>,
 ) {
+    // the specimen's other platen, whose force the axial stress averages with the driven one's
+    let far = specimen.and_then(|sp| match servo.wall {
+        w if w == sp.top => Some(sp.bottom),
+        w if w == sp.bottom => Some(sp.top),
+        _ => None,
+    });
+    // balls push a wall against its normal: compression = -F . n
+    let far_force = far.and_then(|id| {
+        walls
+            .iter()
+            .find(|(w, ..)| **w == id)
+            .map(|(_, plane, force, _)| -force.0.dot(plane.normal))
+    });
     let Some((_, plane, force, mut velocity)) =
         walls.iter_mut().find(|(id, ..)| **id == servo.wall)
     else {
@@ -183,8 +203,11 @@ pub fn servo_walls(
             }
         }
     }
-    // balls push the wall against its normal: compression = -F . n
-    let measured = -force.0.dot(plane.normal) / servo.area;
+    let own = -force.0.dot(plane.normal);
+    let measured = match far_force {
+        Some(f) => 0.5 * (own + f) / servo.area,
+        None => own / servo.area,
+    };
     let target = servo.target.at(clock.time);
     let speed = servo_speed(
         servo.gain,

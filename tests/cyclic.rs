@@ -156,6 +156,37 @@ until = {{ cycles = 3 }}
     }
 }
 
+/// The servo drives the spec's axial stress, the mean of both platens' forces over the area,
+/// which the stress-strain table records: while the target moves, the two platens' forces
+/// differ (the far one feels a move only through the sample), and the servo's reading is the
+/// table's stress of the same step, not the driven platen's own.
+#[test]
+fn servo_measures_the_axial_stress_of_both_platens() {
+    let sim = run_text(&elastic_sample(&format!(
+        r#"
+[[stage]]
+name = "approach"
+servo = {{ wall = "top", gain = 0.5, max_speed = 0.1, target = "constant", stress = {TARGET:e} }}
+until = {{ steps = 4000 }}
+
+[[stage]]
+name = "moving"
+servo = {{ wall = "top", gain = 0.5, max_speed = 0.1, target = "cosine", s_max = "current", s_min_ratio = 0.5, period = 0.05 }}
+record = [{{ table = "stress_strain", every = 1 }}]
+until = {{ steps = 300 }}
+"#
+    )));
+    let (top, bottom) = (column(&sim, "top_force"), column(&sim, "bottom_force"));
+    let stress = column(&sim, "stress_pa");
+    let last = stress.len() - 1;
+    assert_ne!(
+        top[last], bottom[last],
+        "the platens' forces differ while the target moves"
+    );
+    let servo = sim.world.resource::<ServoControl>();
+    assert_eq!(servo.last_measured, stress[last]);
+}
+
 #[test]
 fn cycle_detector_measures_a_synthetic_ratcheting_signal() {
     // 6 cycles of period 1 s from t = 1 s, 400 samples each; strain = elastic + a plastic
