@@ -828,15 +828,6 @@ fn snapshots(sn: &SnapshotsEntry, k: &str, st: &Stage, s: &Scenario) -> Result<(
             ));
         }
     }
-    if let Some(end) = st.until.as_ref().and_then(|u| u.strain)
-        && let Some((i, e)) = sn.strains.iter().enumerate().find(|(_, e)| **e > end)
-        && end > 0.0
-    {
-        return Err((
-            format!("{k}.strains[{i}]"),
-            format!("{e} lies beyond the stage's end at strain {end}: it would never be taken"),
-        ));
-    }
     if !(1..=10_000).contains(&sn.layers) {
         return Err((
             format!("{k}.layers"),
