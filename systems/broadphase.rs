@@ -469,13 +469,23 @@ pub fn rebuild_contacts(world: &mut World) {
             .and_then(|c| single_chunk(c, "contacts"))
             .unwrap_or(&[]);
         let rotation = world.resource::<crate::resources::ModelFeatures>().rotation;
-        critical_time_step(&balls, &adjacency, stiffness, &models, rotation)
+        critical_time_step(&balls, &adjacency, &ends, stiffness, &models, rotation)
     };
 
     // time step
     let clock = *world.resource::<SimClock>();
     let mut ts = *world.resource::<TimeStep>();
     ts.critical = critical;
+    // a ball whose mass or moment of inertia underflows has no step at all
+    if critical.is_finite() && critical < f64::MIN_POSITIVE {
+        world.resource_mut::<Health>().fail(
+            clock.step,
+            format!(
+                "the critical time step is {critical:.3e} s: a ball's mass or moment of inertia is too small for its stiffness to be integrated"
+            ),
+            "give the smallest balls a larger radius or density, or the contacts a smaller stiffness".into(),
+        );
+    }
     match ts.rule {
         TimeStepRule::Auto { safety } => {
             if critical.is_finite() {
@@ -1198,23 +1208,56 @@ fn balanced_run_starts(rows: &RowReach, runs: usize) -> Vec<u32> {
 /// `min sqrt(m / k)` over free balls, `k` the summed normal stiffness of the ball's listed
 /// contacts (and `sqrt(I / k_rot)` with rotation); a ball without contacts counts one
 /// contact with its twin, so the step is finite before the first collision.
+///
+/// Dashpots (`contact.viscous`, hooke_history's `gamma_n` and `gamma_t`) shrink it by
+/// `sqrt(1 + zeta^2) - zeta`, the central-difference limit's factor at damping ratio `zeta`
+/// (Belytschko), so the undamped margin holds at any damping. `zeta` is the ball's:
+/// the summed dashpots over `2 sqrt(m k)`, each bounded with the ball's own mass for the
+/// pair's effective mass (from above: the step can only come out smaller).
 fn critical_time_step(
     balls: &BallSnapshot,
     adj: &ContactAdjacency,
+    ends: &[ContactEnds],
     stiffness: &[ContactStiffness],
     models: &ContactModels,
     rotation: bool,
 ) -> f64 {
+    let viscous = models.viscous;
+    let hooke = |group: ContactGroup| match models.get(group) {
+        crate::systems::contact::model::ContactModel::HookeHistory(p) => {
+            Some((p.gamma_n, p.gamma_t))
+        }
+        _ => None,
+    };
+    let (hooke_ball, hooke_wall) = (hooke(ContactGroup::BallBall), hooke(ContactGroup::BallWall));
+    let damped = viscous.is_some() || hooke_ball.is_some() || hooke_wall.is_some();
     min_by_index(balls.position.len(), |i| {
         if !balls.free[i] {
             return f64::INFINITY;
         }
-        let r = balls.radius[i];
+        let (r, m) = (balls.radius[i], balls.mass[i]);
         let (mut k, mut kr) = (0.0, 0.0);
+        // dashpot coefficients, N s/m: normal, and shear times r^2 for the spin
+        let (mut cn, mut cr) = (0.0, 0.0);
         for &entry in &adj.entries[adj.offsets[i] as usize..adj.offsets[i + 1] as usize] {
-            let s = &stiffness[(entry >> 1) as usize];
+            let row = (entry >> 1) as usize;
+            let s = &stiffness[row];
             k += s.kn;
             kr += s.ks * r * r;
+            if damped {
+                if let Some(v) = viscous {
+                    cn += 2.0 * v.normal_ratio * (m * s.kn).sqrt();
+                    cr += 2.0 * v.shear_ratio * (m * s.ks).sqrt() * r * r;
+                }
+                let gammas = match ends.get(row).map(ContactEnds::group) {
+                    Some(ContactGroup::BallWall) => hooke_wall,
+                    _ => hooke_ball,
+                };
+                if let Some((gn, gt)) = gammas {
+                    cn += m * gn;
+                    cr += m * gt * r * r;
+                }
+            }
         }
         if k == 0.0 {
             let (kn, ks) = models
@@ -1224,12 +1267,27 @@ fn critical_time_step(
             k = kn;
             kr = ks * r * r;
         }
+        let shrink = |c: f64, inertia: f64, k: f64| {
+            let zeta = c / (2.0 * (inertia * k).sqrt());
+            (1.0 + zeta * zeta).sqrt() - zeta
+        };
         let mut best = f64::INFINITY;
         if k > 0.0 {
-            best = best.min((balls.mass[i] / k).sqrt());
+            let undamped = (m / k).sqrt();
+            best = best.min(if cn > 0.0 {
+                undamped * shrink(cn, m, k)
+            } else {
+                undamped
+            });
         }
         if rotation && kr > 0.0 {
-            best = best.min((balls.inertia[i] / kr).sqrt());
+            let inertia = balls.inertia[i];
+            let undamped = (inertia / kr).sqrt();
+            best = best.min(if cr > 0.0 {
+                undamped * shrink(cr, inertia, kr)
+            } else {
+                undamped
+            });
         }
         best
     })

@@ -137,44 +137,101 @@ pub fn integrate_translation(
     }
 }
 
-/// Spins the balls (set `Integrate`), with local damping on the torque.
+/// Spins the balls (set `Integrate`), with local damping on the torque; a spin that is not
+/// finite stops the run naming the first such ball, as positions and velocities do.
+#[allow(clippy::type_complexity)]
 pub fn integrate_rotation(
-    mut balls: Query<(&mut AngularVelocity, &Torque, &MomentOfInertia, &BallMotion), With<Ball>>,
+    mut balls: Query<
+        (
+            &BallId,
+            &mut AngularVelocity,
+            &Torque,
+            &MomentOfInertia,
+            &BallMotion,
+        ),
+        With<Ball>,
+    >,
     time_step: Res<TimeStep>,
     damping: Res<LocalDamping>,
+    clock: Res<SimClock>,
+    mut health: ResMut<Health>,
 ) {
     let Ok(chunks) = balls.contiguous_iter_mut() else {
         return;
     };
-    let Some((mut w, torque, inertia, motion)) = single_chunk(chunks, "balls") else {
+    let Some((ids, mut w, torque, inertia, motion)) = single_chunk(chunks, "balls") else {
         return;
     };
     let dt = time_step.dt;
     let alpha = damping.0;
-    (
+    let bad = (
         w.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
         torque.par_chunks(ROWS_PER_TASK),
         inertia.par_chunks(ROWS_PER_TASK),
         motion.par_chunks(ROWS_PER_TASK),
     )
         .into_par_iter()
-        .for_each(|(w, t, i, motion)| {
+        .enumerate()
+        .map(|(c, (w, t, i, motion))| {
+            // one flag a task, as in `integrate`: the search only when one spin is bad
+            let mut finite = true;
             for k in 0..w.len() {
                 if motion[k] == BallMotion::Free {
                     w[k].0 += damped(t[k].0, w[k].0, alpha) * (dt / i[k].0);
                 }
+                finite &= w[k].0.is_finite();
             }
-        });
+            if finite {
+                return None;
+            }
+            (0..w.len())
+                .find(|&k| !w[k].0.is_finite())
+                .map(|k| c * ROWS_PER_TASK + k)
+        })
+        .reduce(
+            || None,
+            |x, y| match (x, y) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            },
+        );
+    if let Some(row) = bad {
+        health.fail(
+            clock.step,
+            format!(
+                "ball {} has a non-finite spin (torque {:?}, moment of inertia {:.3e} kg m^2)",
+                ids[row].0, torque[row].0, inertia[row].0
+            ),
+            format!(
+                "the time step was {:.3e} s against a critical {:.3e} s; a ball this small or light for its stiffness needs a smaller step or a larger radius",
+                dt, time_step.critical
+            ),
+        );
+    }
 }
 
-/// Moves walls with their velocity (set `Integrate`).
+/// Moves walls with their velocity (set `Integrate`); a wall whose position stops being
+/// finite stops the run, naming it.
 pub fn move_walls(
-    mut walls: Query<(&mut WallPlane, &WallVelocity), With<Wall>>,
+    mut walls: Query<(&mut WallPlane, &WallVelocity, Option<&WallName>), With<Wall>>,
     time_step: Res<TimeStep>,
+    clock: Res<SimClock>,
+    mut health: ResMut<Health>,
 ) {
-    for (mut plane, v) in walls.iter_mut() {
+    for (mut plane, v, name) in walls.iter_mut() {
         if v.0 != DVec3::ZERO {
             plane.point += v.0 * time_step.dt;
+            if !plane.point.is_finite() {
+                health.fail(
+                    clock.step,
+                    format!(
+                        "wall `{}` has a non-finite position (velocity {:?} m/s)",
+                        name.map_or("(unnamed)", |n| n.0.as_str()),
+                        v.0
+                    ),
+                    "give the wall a finite velocity of moderate size".into(),
+                );
+            }
         }
     }
 }

@@ -137,7 +137,8 @@ fn servo_active(servo: Option<Res<ServoControl>>) -> bool {
 }
 
 /// The servo velocity along the wall normal, m/s: `gain * A / (k dt) * (target - measured)`
-/// capped at `max_speed`; the cap alone when `k dt` is zero.
+/// capped at `max_speed`; the cap alone when `k dt` is zero, toward the error's sign (none
+/// when the error is zero: `signum` would call that +1).
 pub fn servo_speed(
     gain: f64,
     area: f64,
@@ -150,6 +151,8 @@ pub fn servo_speed(
     let error = target - measured;
     let v = if stiffness > 0.0 && dt > 0.0 {
         gain * area / (stiffness * dt) * error
+    } else if error == 0.0 {
+        0.0
     } else {
         max_speed * error.signum()
     };
@@ -327,6 +330,8 @@ mod tests {
         assert_eq!(servo_speed(gain, area, k, dt, 0.0, 1.0e6, 0.1), -0.1);
         // no contact on the wall: approach at the cap
         assert_eq!(servo_speed(gain, area, 0.0, dt, 1.0, 0.0, 0.2), 0.2);
+        // no contact and no error: the wall stays
+        assert_eq!(servo_speed(gain, area, 0.0, dt, 0.0, 0.0, 0.2), 0.0);
         assert_eq!(servo_speed(gain, area, k, dt, f64::NAN, 0.0, 0.2), 0.0);
     }
 }

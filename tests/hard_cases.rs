@@ -470,3 +470,123 @@ fn a_non_finite_ball_stops_the_run_naming_the_first_one() {
     );
     assert!(err.suggestion.contains("time step"), "{err}");
 }
+
+/// A ball pressed between two walls by critically damped contacts (viscous ratio 1), from
+/// a scenario with `extra` motion keys, 400 steps.
+fn damped_box(extra: &str) -> (Simulation, Option<String>) {
+    let text = format!(
+        r#"version = 1
+[bodies]
+density = 1000.0
+balls = [{{ position = [0, 0, 0.46], radius = 0.5 }}]
+walls = [{{ name = "floor", point = [0, 0, 0], normal = [0, 0, 1] }}, {{ name = "top", point = [0, 0, 0.95], normal = [0, 0, -1] }}]
+[contact.ball_ball]
+model = "linear"
+kn = 1000.0
+[contact.ball_wall]
+model = "linear"
+kn = 1000.0
+[contact.viscous]
+normal = 1.0
+[motion]
+rotation = "off"
+{extra}
+[[stage]]
+name = "settle"
+until = {{ steps = 400 }}
+"#
+    );
+    run_toml(&text)
+}
+
+/// Runs a scenario's text; the failure's message, if it stopped.
+fn run_toml(text: &str) -> (Simulation, Option<String>) {
+    let s = csbdem::scenario::parse(text, "hard_case.toml", &[]).expect("valid");
+    let mut sim = csbdem::scenario::build::simulation(&s);
+    let (_, failure) =
+        csbdem::runner::run_protocol(&mut sim, &s, "hard_case.toml", true, |_, _| Ok(()));
+    (sim, failure.map(|e| e.to_string()))
+}
+
+/// One free ball (at `x2`, 0.7071, 0; radius `r2`, velocity `v`) beside a fixed one of radius 1 at the origin and a wall moving
+/// at `wall_v`, energy recorded every step for 100 steps; `motion` is appended to `[motion]`.
+fn lone_ball(x2: f64, r2: f64, v: f64, wall_v: f64, motion: &str) -> (Simulation, Option<String>) {
+    run_toml(&format!(
+        r#"version = 1
+[bodies]
+density = 1000.0
+balls = [{{ position = [0, 0, 0], radius = 1.0, motion = "prescribed" }}, {{ position = [{x2:e}, 0.7071, 0], radius = {r2:e}, velocity = [{v:e}, 0, 0] }}]
+walls = [{{ name = "top", point = [0, 0, 5], normal = [0, 0, -1], velocity = [0, 0, {wall_v:e}] }}]
+[contact.ball_ball]
+model = "linear"
+kn = 1000.0
+ks = 500.0
+friction = 0.5
+[contact.ball_wall]
+model = "linear"
+kn = 1000.0
+[motion]
+rotation = "on"
+{motion}
+[[stage]]
+name = "go"
+record = [{{ table = "energy", every = 1 }}]
+until = {{ steps = 100 }}
+"#
+    ))
+}
+
+/// What no step can integrate stops with a diagnosis that names it, before a number that is
+/// not finite reaches a table: a ball too small for its stiffness (its moment of inertia
+/// underflows to 0, so the critical step was 0 and the spin NaN, blamed on another ball), a
+/// wall moved to infinity (blamed on a ball), and a kinetic energy that overflows while the
+/// velocities stay finite (written as `inf`).
+#[test]
+fn what_cannot_be_integrated_is_named_before_it_reaches_a_table() {
+    let (_, failure) = lone_ball(std::f64::consts::FRAC_1_SQRT_2, 1e-80, 1.0, 0.0, "");
+    let msg = failure.expect("a ball of radius 1e-80 is refused");
+    assert!(msg.contains("the critical time step is 0.000e0 s"), "{msg}");
+    // moving away from the balls, so that only its position goes out of range
+    let (_, failure) = lone_ball(10.0, 0.1, 0.0, 1.7e308, "time_step = 0.02");
+    let msg = failure.expect("the wall stops the run");
+    assert!(
+        msg.contains("wall `top` has a non-finite position"),
+        "{msg}"
+    );
+    // apart from the other ball: nothing but the energy is out of range
+    let (sim, failure) = lone_ball(10.0, 0.1, 1e200, 0.0, "time_step = 1e-3");
+    let msg = failure.expect("the energy stops the run");
+    assert!(
+        msg.contains("the energy is not finite (kinetic_energy = inf)"),
+        "{msg}"
+    );
+    let tables = &sim
+        .world
+        .resource::<csbdem::systems::output::recorders::Recorders>()
+        .tables;
+    assert!(
+        tables
+            .values()
+            .all(|t| t.rows.iter().flatten().all(|v| v.is_finite())),
+        "no row that is not finite"
+    );
+}
+
+/// Dashpots lower the stable step of the central-difference scheme (by `sqrt(1 + z^2) - z`
+/// at damping ratio `z`). The undamped estimate `sqrt(m / k)` was above it here: at
+/// safety 1 the energy grew from 1 J to 8e40 J in 100 steps, and a fixed step of 0.51 s,
+/// under the old critical 0.5117 s, was accepted and gained energy with nothing driving it.
+#[test]
+fn dashpots_shrink_the_critical_step_so_a_damped_scene_settles() {
+    let (mut sim, failure) = damped_box("safety = 1.0");
+    assert!(failure.is_none(), "{failure:?}");
+    let critical = sim.world.resource::<TimeStep>().critical;
+    // undamped sqrt(523.6 / 2000) = 0.5117 s; the bound of the ratio is sqrt(2), factor 0.318
+    assert!(critical < 0.17 && critical > 0.15, "critical {critical}");
+    let m = csbdem::systems::statistics::measure(&mut sim.world);
+    assert!(all_finite(&mut sim));
+    assert!(m.kinetic_energy < 1e-9, "settled: {} J", m.kinetic_energy);
+    let (_, failure) = damped_box("time_step = 0.51");
+    let msg = failure.expect("refused");
+    assert!(msg.contains("above the critical step"), "{msg}");
+}

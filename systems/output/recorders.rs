@@ -8,7 +8,7 @@ use std::path::Path;
 use bevy_ecs::prelude::*;
 
 use crate::components::*;
-use crate::resources::{SimClock, TimeStep};
+use crate::resources::{Health, SimClock, TimeStep};
 use crate::scenario::TableKind;
 use crate::simulation::{Plugin, Simulation, StepSystems};
 use crate::table::single_chunk;
@@ -102,9 +102,13 @@ fn due(world: &World, kind: TableKind) -> bool {
         .is_some_and(|every| step.is_multiple_of(*every))
 }
 
-/// Appends the rows of every table due this step.
+/// Appends the rows of every table due this step. A step that failed its checks records
+/// nothing, and a row that is not finite (an energy that overflowed) fails the step with a
+/// diagnosis instead of reaching a file.
 pub fn record_tables(world: &mut World) {
-    if world.resource::<Recorders>().active.is_empty() {
+    if world.resource::<Recorders>().active.is_empty()
+        || world.resource::<Health>().failure.is_some()
+    {
         return;
     }
     // forces were evaluated at the start of the step, before the clock advanced
@@ -132,6 +136,19 @@ pub fn record_tables(world: &mut World) {
     if due(world, TableKind::StressStrain)
         && let Some(row) = stress_strain_row(world, t_force)
     {
+        // every column but the servo target (NaN without a servo) is a number
+        if let Some((name, v)) = STRESS_STRAIN_COLUMNS
+            .iter()
+            .zip(&row)
+            .find(|(name, v)| **name != "target_stress_pa" && !v.is_finite())
+        {
+            world.resource_mut::<Health>().fail(
+                clock.step,
+                format!("the stress-strain reading is not finite ({name} = {v})"),
+                "the run is unstable: try a smaller safety factor or time step".into(),
+            );
+            return;
+        }
         world
             .resource_mut::<Recorders>()
             .tables
@@ -141,7 +158,19 @@ pub fn record_tables(world: &mut World) {
             .push(row);
     }
     if due(world, TableKind::Energy) {
-        let row = energy_row(world, clock.time);
+        let row = energy_row(world, t_force);
+        if let Some(bad) = ["time", "kinetic_energy", "elastic_energy"]
+            .iter()
+            .zip(row)
+            .find(|(_, v)| !v.is_finite())
+        {
+            world.resource_mut::<Health>().fail(
+                clock.step,
+                format!("the energy is not finite ({} = {})", bad.0, bad.1),
+                "the run is unstable: try a smaller safety factor or time step".into(),
+            );
+            return;
+        }
         let mut rec = world.resource_mut::<Recorders>();
         rec.tables
             .entry(TableKind::Energy)
