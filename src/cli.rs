@@ -849,7 +849,7 @@ fn sweep(scenario_path: &std::path::Path, params: &[String], batch: &BatchArgs) 
         .iter()
         .map(|p| crate::sweep::parse_param(p))
         .collect();
-    let params = match params {
+    let params = match params.and_then(|p| crate::sweep::check_distinct_keys(&p).map(|()| p)) {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: {e}");

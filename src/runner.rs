@@ -625,6 +625,7 @@ fn write_outputs(
     files.extend(
         crate::systems::output::microstructure::write(&mut sim.world, dir).map_err(RunError::Io)?,
     );
+    files.extend(stage_end_files(&loaded.scenario, stages, dir));
     let summary = summary(
         sim,
         &loaded.scenario,
@@ -639,6 +640,31 @@ fn write_outputs(
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     atomic::write(&path, text.as_bytes()).map_err(|e| io(e, &path))?;
     Ok(summary)
+}
+
+/// The files the stages that ended wrote at their ends (the uniaxial chart after a strain
+/// end, the cyclic table and charts after a cycles end), from the scenario and the stage
+/// records, so that a resumed run lists those of the stages before its checkpoint too.
+fn stage_end_files(s: &Scenario, stages: &[StageRecord], dir: &Path) -> Vec<String> {
+    let mut files = Vec::new();
+    for st in s.stages.iter().take(stages.len()) {
+        let Some(u) = &st.until else {
+            continue;
+        };
+        let names: &[&str] = if u.strain.is_some() {
+            &[build::UNIAXIAL_CHART]
+        } else if u.cycles.is_some() {
+            &crate::systems::output::cycles::CYCLE_FILES
+        } else {
+            &[]
+        };
+        for name in names {
+            if dir.join(name).exists() && !files.iter().any(|f| f == name) {
+                files.push(name.to_string());
+            }
+        }
+    }
+    files
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -706,7 +732,9 @@ fn summary(
         r.merge_into(&mut out);
     }
     out.insert("files".into(), json!(files));
-    out.insert("completed".into(), json!(failure.is_none()));
+    // a summary written at a stage's end, with stages still to run, is not a completed run
+    let every_stage = stages.len() == s.stages.len();
+    out.insert("completed".into(), json!(failure.is_none() && every_stage));
     if let Some(f) = failure {
         out.insert("failure".into(), json!(f.to_string()));
     }

@@ -57,6 +57,30 @@ pub fn parse_param(text: &str) -> Result<Param, String> {
     })
 }
 
+/// A CSV field: quoted (with `""` for a quote) when it holds a comma, a quote or a line
+/// break, as an array value (`[0.0,0.0,-0.1]`) does.
+pub fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// The keys of `params`, each once: a key swept twice would run only its last values while
+/// `sweep.csv` reported the first.
+pub fn check_distinct_keys(params: &[Param]) -> Result<(), String> {
+    for (i, p) in params.iter().enumerate() {
+        if params[..i].iter().any(|o| o.key == p.key) {
+            return Err(format!(
+                "--param `{}` is given twice: give all its values in one --param",
+                p.key
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// One grid point: its overrides and folder.
 #[derive(Clone, Debug)]
 pub struct Point {
@@ -179,7 +203,7 @@ pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> s
     for (i, r) in results.iter().enumerate() {
         csv.push_str(&format!("{i},"));
         for (_, v) in &r.point.assignments {
-            csv.push_str(v);
+            csv.push_str(&csv_field(v));
             csv.push(',');
         }
         let num = |s: &Value, k: &str| {
@@ -200,7 +224,7 @@ pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> s
             )),
             Err(_) => csv.push_str(",,,,,false,"),
         }
-        csv.push_str(&r.point.dir.display().to_string());
+        csv.push_str(&csv_field(&r.point.dir.display().to_string()));
         csv.push('\n');
         if let Some(curve) = read_curve(&r.point.dir.join("stress_strain.csv")) {
             let label: Vec<String> = r
@@ -241,6 +265,14 @@ pub fn read_curve(path: &Path) -> Option<Vec<(f64, f64)>> {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_field_with_a_comma_or_quote_is_quoted() {
+        assert_eq!(csv_field("0.2"), "0.2");
+        assert_eq!(csv_field("[0.0,0.0,-0.1]"), "\"[0.0,0.0,-0.1]\"");
+        assert_eq!(csv_field("\"a\""), "\"\"\"a\"\"\"");
+    }
+
     use super::*;
 
     #[test]

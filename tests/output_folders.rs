@@ -103,3 +103,67 @@ fn a_run_that_cannot_start_keeps_the_folder_s_checkpoint() {
     assert!(stderr(&o).contains("bodies.sample"), "{}", stderr(&o));
     assert!(checkpoint.exists(), "the checkpoint is kept");
 }
+
+/// `--param` with a key given twice is bad input: only the last values would run, while
+/// `sweep.csv` reported the first.
+#[test]
+fn a_sweep_key_given_twice_is_refused() {
+    let dir = scratch("twice");
+    let o = bin()
+        .arg("sweep")
+        .arg(scenario())
+        .args([
+            "--param",
+            "contact.ball_ball.rsc=0.2,0.3",
+            "--param",
+            "contact.ball_ball.rsc=0.4",
+            "--quiet",
+            "--force",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--param `contact.ball_ball.rsc` is given twice"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+/// The summary written at a stage's end, with stages still to run, says the run has not
+/// completed (it said `true`, so a run killed later looked finished).
+#[test]
+fn a_summary_written_between_stages_is_not_completed() {
+    let dir = scratch("between");
+    let mut child = bin()
+        .args(["run", "--quiet", "--force", "--threads", "1", "--out"])
+        .arg(&dir)
+        .arg(scenario())
+        .args([
+            "--set",
+            "stage.reload.until={ steps = 1000000000 }",
+            "--set",
+            "stage.reload.record=[]",
+        ])
+        .spawn()
+        .expect("csbdem starts");
+    let summary = dir.join("summary.json");
+    let start = std::time::Instant::now();
+    let text = loop {
+        if let Ok(t) = std::fs::read_to_string(&summary) {
+            break t;
+        }
+        assert!(start.elapsed().as_secs() < 60, "no summary after a minute");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    let v: serde_json::Value = serde_json::from_str(&text).expect("summary.json");
+    assert_eq!(v["completed"], serde_json::json!(false), "{text}");
+    assert!(
+        v["stages"].as_array().is_some_and(|s| s.len() < 3),
+        "{text}"
+    );
+}

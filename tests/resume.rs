@@ -131,6 +131,13 @@ fn assert_same_outputs(got: &Path, want: &Path) {
 fn sigterm_part_way_then_resume_equals_the_uninterrupted_run() {
     let want = reference();
     let total = summary(want)["steps"].as_u64().unwrap();
+    // every file the summary lists is there, the strain-ended stage's chart among them (the
+    // charts written at stage ends were left out of the list)
+    let files = summary(want)["files"].as_array().unwrap().clone();
+    assert!(files.iter().any(|f| f == "stress_strain.png"), "{files:?}");
+    for f in &files {
+        assert!(want.join(f.as_str().unwrap()).exists(), "{f}");
+    }
     let dir = scratch("interrupted");
     let s = scene();
     let mut child = bin()

@@ -511,6 +511,9 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
 #[derive(bevy_ecs::prelude::Resource, Clone, Debug, PartialEq)]
 pub struct UniaxialAnalysis(pub Option<crate::analysis::uniaxial::UniaxialResult>);
 
+/// The chart [`render_uniaxial_chart`] writes (the paper's Fig. 16).
+pub const UNIAXIAL_CHART: &str = "stress_strain.png";
+
 /// Renders the paper's Fig. 16 from the recorded curve and the last [`UniaxialAnalysis`].
 pub fn render_uniaxial_chart(sim: &mut Simulation, dir: &std::path::Path) {
     let Some(table) = sim
@@ -537,7 +540,7 @@ pub fn render_uniaxial_chart(sim: &mut Simulation, dir: &std::path::Path) {
         &yielded,
         result.as_ref(),
         &reference.uniaxial,
-        &dir.join("stress_strain.png"),
+        &dir.join(UNIAXIAL_CHART),
     ) {
         sim.world
             .resource_mut::<Report>()

@@ -211,6 +211,16 @@ pub fn cycles_table(cycles: &[Cycle]) -> Table {
     t
 }
 
+/// The files [`write_cycle_outputs`] writes, in its order: the table, then the charts.
+pub const CYCLE_FILES: [&str; 6] = [
+    "cycles.csv",
+    "cycles_fig19_stress_strain.png",
+    "cycles_fig19_loops.png",
+    "cycles_fig20a_residual_strain.png",
+    "cycles_fig20b_residual_strain_increment.png",
+    "cycles_servo_tracking.png",
+];
+
 /// Writes `cycles.csv` and the cyclic charts into `dir`; failures go to the report (the run
 /// goes on: the numbers are in `summary.json` anyway).
 pub fn write_cycle_outputs(world: &mut World, dir: &Path) {
@@ -218,16 +228,16 @@ pub fn write_cycle_outputs(world: &mut World, dir: &Path) {
         return;
     };
     let mut errors = Vec::new();
-    let path = dir.join("cycles.csv");
-    if let Err(e) = cycles_table(&a.cycles).write_csv(&path) {
-        errors.push(format!("cannot write {}: {e}", path.display()));
+    let [table, history, loops, residual, increment, tracking] = CYCLE_FILES.map(|f| dir.join(f));
+    if let Err(e) = cycles_table(&a.cycles).write_csv(&table) {
+        errors.push(format!("cannot write {}: {e}", table.display()));
     }
     for r in [
-        loops_chart(&a, &dir.join("cycles_fig19_stress_strain.png"), false),
-        loops_chart(&a, &dir.join("cycles_fig19_loops.png"), true),
-        residual_chart(&a, &dir.join("cycles_fig20a_residual_strain.png")),
-        increment_chart(&a, &dir.join("cycles_fig20b_residual_strain_increment.png")),
-        tracking_chart(&a, &dir.join("cycles_servo_tracking.png")),
+        loops_chart(&a, &history, false),
+        loops_chart(&a, &loops, true),
+        residual_chart(&a, &residual),
+        increment_chart(&a, &increment),
+        tracking_chart(&a, &tracking),
     ] {
         if let Err(e) = r {
             errors.push(e.to_string());
