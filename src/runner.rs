@@ -165,7 +165,8 @@ fn pool_and_folder(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
 }
 
 /// Runs a loaded scenario; returns the summary that was written. A checkpoint left in the
-/// folder by an earlier run is removed first, so `--resume` never continues a stale one.
+/// folder by an earlier run is removed once the run is built, so `--resume` never continues
+/// a stale one (and a run that cannot start keeps it).
 pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
     let pool = pool_and_folder(opts)?;
     let threads = pool.current_num_threads();
