@@ -172,8 +172,19 @@ impl Checkpoint {
     /// without bodies: the state, the plugins added during the run, the tables, report,
     /// snapshots and stage resources. The error says what does not match.
     pub fn restore_into(&self, sim: &mut Simulation) -> Result<(), String> {
-        if self.plugins.iter().any(|p| p == "radius_growth") {
-            sim.add_plugin(RadiusGrowthPlugin);
+        // plugins a run adds on its way, in the checkpoint's order: the packing's growth at
+        // its stage, and rotation that a restored sample's features switched on (a scenario
+        // without rotation of its own, from a sample of a rotating run)
+        for name in &self.plugins {
+            match name.as_str() {
+                "radius_growth" => {
+                    sim.add_plugin(RadiusGrowthPlugin);
+                }
+                "rotation" => {
+                    sim.add_plugin(crate::systems::RotationPlugin);
+                }
+                _ => {}
+            }
         }
         // step timing only measures: a run timed or not resumes either way
         let timing = StepTimingPlugin.name();

@@ -490,6 +490,13 @@ pub fn rebuild_contacts(world: &mut World) {
         TimeStepRule::Auto { safety } => {
             if critical.is_finite() {
                 ts.dt = safety * critical;
+            } else {
+                // no free ball: the step would stay 0 and the run would never advance
+                world.resource_mut::<Health>().fail(
+                    clock.step,
+                    "the automatic time step has no free ball to follow (every ball is prescribed, or there is none)".into(),
+                    "give `motion.time_step` in seconds".into(),
+                );
             }
         }
         TimeStepRule::Fixed(dt) => {

@@ -459,3 +459,71 @@ fn a_run_stopped_by_its_hook_anywhere_continues_exactly() {
         assert!(got.3 == want.3, "{label}: the snapshots differ");
     }
 }
+
+/// A scenario without rotation of its own that starts from a sample of a rotating run: the
+/// restored sample switches rotation on, and its checkpoints resume (they were refused for
+/// the plugin list, though the interruption message said to resume).
+#[test]
+fn a_run_from_a_rotating_sample_resumes() {
+    let sample = reference().join("final.csbs");
+    let dir = scratch("from-sample");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("from_sample.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            r#"version = 1
+[bodies]
+sample = "{}"
+[contact.ball_ball]
+model = "linear"
+kn = 1.0e4
+[contact.ball_wall]
+model = "linear"
+kn = 1.0e4
+[motion]
+rotation = "off"
+[output]
+checkpoint_every = 400
+[[stage]]
+name = "load"
+until = {{ steps = 1000 }}
+"#,
+            sample.display()
+        ),
+    )
+    .unwrap();
+    let full = dir.join("full");
+    let o = run(&[
+        "run",
+        scenario.to_str().unwrap(),
+        "--out",
+        full.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        summary(&full)["plugins"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p == "rotation"),
+        "the sample switched rotation on"
+    );
+    // the last periodic checkpoint (step 800 of the run's clock) resumes to the same end
+    let resumed = dir.join("resumed");
+    std::fs::create_dir_all(&resumed).unwrap();
+    std::fs::copy(full.join(CHECKPOINT), resumed.join(CHECKPOINT)).unwrap();
+    let o = run(&[
+        "run",
+        "--resume",
+        resumed.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_same_outputs(&resumed, &full);
+}

@@ -111,3 +111,18 @@ fn overrides_get_the_same_validation_as_the_file() {
         "{e}"
     );
 }
+
+/// The README's example scenario is valid and runs to its end condition.
+#[test]
+fn the_readme_example_runs() {
+    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md"))
+        .expect("README.md");
+    let start = readme.find("```toml\nversion = 1").expect("the example") + "```toml\n".len();
+    let end = start + readme[start..].find("```").expect("its end");
+    let s = scenario::parse(&readme[start..end], "README.md", &[]).expect("the example is valid");
+    let mut sim = csbdem::scenario::build::simulation(&s);
+    let (stages, failure) =
+        csbdem::runner::run_protocol(&mut sim, &s, "README.md", true, |_, _| Ok(()));
+    assert!(failure.is_none(), "{failure:?}");
+    assert_eq!(stages.len(), s.stages.len());
+}

@@ -226,3 +226,23 @@ max_steps = 5
     );
     assert_eq!(records.len(), 1, "only the specimen stage completed");
 }
+
+/// The automatic step follows the free balls' contacts: with every ball driven there is
+/// nothing to follow, and the run stops saying so (it ran 50 million steps of 0 s).
+#[test]
+fn the_automatic_step_without_a_free_ball_stops_with_a_diagnosis() {
+    let text = platens(
+        0.5,
+        "",
+        r#"
+[[stage]]
+name = "wait"
+until = { steps = 10 }
+"#,
+    );
+    let s = scenario::parse(&text, "stage_checks.toml", &[]).expect("scenario is valid");
+    let mut sim = build::simulation(&s);
+    let (_, failure) = run_protocol(&mut sim, &s, "stage_checks.toml", true, |_, _| Ok(()));
+    let msg = failure.expect("stopped").to_string();
+    assert!(msg.contains("has no free ball to follow"), "{msg}");
+}

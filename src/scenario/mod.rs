@@ -568,7 +568,7 @@ pub struct WallVelocityAction {
 pub enum TableKind {
     /// `time,overlap,normal_force,...` of every ball-ball contact.
     ContactForce,
-    /// `time,kinetic_energy,elastic_energy,total_energy`.
+    /// `time,step,kinetic_energy,elastic_energy,total_energy`.
     Energy,
     /// `strain,stress_pa,yielded_contacts,broken_bonds,contacts,...` of the specimen.
     StressStrain,
