@@ -41,18 +41,35 @@ use crate::systems::output::atomic;
 
 /// Why a calibration could not run.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CalibrateError(pub String);
+pub struct CalibrateError {
+    /// What went wrong, naming the file, key or option.
+    pub message: String,
+    /// Whether the input was at fault (a setting, target or scenario), found before any
+    /// evaluation ran: the command exits with status 2 for it, as for any bad input.
+    pub bad_input: bool,
+}
 
 impl std::fmt::Display for CalibrateError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
+        f.write_str(&self.message)
     }
 }
 
 impl std::error::Error for CalibrateError {}
 
 fn err(msg: impl Into<String>) -> CalibrateError {
-    CalibrateError(msg.into())
+    CalibrateError {
+        message: msg.into(),
+        bad_input: false,
+    }
+}
+
+/// The same error, blamed on the input.
+fn bad_input(e: CalibrateError) -> CalibrateError {
+    CalibrateError {
+        bad_input: true,
+        ..e
+    }
 }
 
 /// A parameter the calibration may change.
@@ -467,7 +484,7 @@ impl Problem {
     /// One evaluation: restores `sample`, applies `p` to the bond stage's models, runs the
     /// remaining stages and measures the curve.
     pub fn evaluate(&self, sample: &SampleState, p: &Params) -> Result<Measured, String> {
-        let loaded = self.scenario(p).map_err(|e| e.0)?;
+        let loaded = self.scenario(p).map_err(|e| e.message)?;
         let density = loaded.scenario.motion.density_scaling;
         let run = split_run::run_tail(&loaded, self.bond_stage, sample, density)?;
         if run.curve.is_empty() {
@@ -795,22 +812,25 @@ fn probe(x: [f64; 3], p: FreeParam, eps_max: f64) -> [f64; 3] {
 pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, CalibrateError> {
     let started = Instant::now();
     let mut targets = settings.targets.clone();
-    targets.complete_from_curve().map_err(err)?;
+    targets
+        .complete_from_curve()
+        .map_err(err)
+        .map_err(bad_input)?;
     let kinds = targets.kinds();
     if kinds.len() < settings.free.len() {
-        return Err(err(format!(
+        return Err(bad_input(err(format!(
             "{} free parameters need at least as many targets; given: {}",
             settings.free.len(),
             kinds.len()
-        )));
+        ))));
     }
     if settings.free.contains(&FreeParam::Rsc) && targets.plateau_slope_pa.is_none() {
-        return Err(err(
+        return Err(bad_input(err(
             "rsc is set by the plateau slope: give --target plateau_slope_pa=... or --target-curve",
-        ));
+        )));
     }
     if !(settings.tolerance > 0.0 && settings.tolerance.is_finite()) {
-        return Err(err("--tolerance must be a positive number"));
+        return Err(bad_input(err("--tolerance must be a positive number")));
     }
     let round_size = 1 + settings
         .free
@@ -818,12 +838,12 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
         .filter(|p| **p != FreeParam::Emod)
         .count();
     if settings.budget < round_size {
-        return Err(err(format!(
+        return Err(bad_input(err(format!(
             "--budget {} is too small: one round takes {round_size} evaluations",
             settings.budget
-        )));
+        ))));
     }
-    let plain = Problem::new(path, &settings.overrides, None)?;
+    let plain = Problem::new(path, &settings.overrides, None).map_err(bad_input)?;
     let scenario_scale = plain.scale;
     let first_scale = match (settings.scale_first, scenario_scale) {
         (Some(s), _) => Some(s),
@@ -833,17 +853,17 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
     if let Some(s) = first_scale
         && !(s.is_finite() && s > 0.0)
     {
-        return Err(err("--scale-first must be a positive number"));
+        return Err(bad_input(err("--scale-first must be a positive number")));
     }
     let small = match first_scale {
-        Some(s) => Problem::new(path, &settings.overrides, Some(s))?,
+        Some(s) => Problem::new(path, &settings.overrides, Some(s)).map_err(bad_input)?,
         None => plain.clone(),
     };
     let start = settings.start.unwrap_or(small.start);
-    small.scenario(&start)?; // the start values are valid
+    small.scenario(&start).map_err(bad_input)?; // the start values are valid
     // eps_y = eps x factor must stay below 1
     let eps_max = {
-        let s = small.scenario(&start)?.scenario;
+        let s = small.scenario(&start).map_err(bad_input)?.scenario;
         let factor = s.stages[small.bond_stage]
             .contact
             .as_ref()
@@ -1049,7 +1069,7 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
         let t0 = Instant::now();
         let outcome = plain
             .pack()
-            .map_err(|e| e.0)
+            .map_err(|e| e.message)
             .and_then(|sample| plain.evaluate(&sample, &p));
         let dt = t0.elapsed().as_secs_f64();
         record(

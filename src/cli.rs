@@ -958,7 +958,11 @@ fn study_command(study: StudyCommand) -> ExitCode {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::FAILURE;
+            return if e.bad_input {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            };
         }
     };
     if let Err(e) = se::write_outputs(&study, &out) {
@@ -1039,7 +1043,11 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::FAILURE;
+            return if e.bad_input {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            };
         }
     };
     if let Err(e) = cal::write_outputs(&result, &out) {

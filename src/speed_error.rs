@@ -36,11 +36,35 @@ use crate::systems::output::plot::{Guide, GuideKind, LineChart, Marker, Series, 
 
 /// Why a study could not run.
 #[derive(Clone, Debug, PartialEq)]
-pub struct StudyError(pub String);
+pub struct StudyError {
+    /// What went wrong, naming the file, key or option.
+    pub message: String,
+    /// Whether the input was at fault (the scenario, or a value of the study's options),
+    /// found before any run started: the command exits with status 2 for it.
+    pub bad_input: bool,
+}
+
+impl StudyError {
+    /// A failure of a run or of writing.
+    pub fn run(message: String) -> Self {
+        Self {
+            message,
+            bad_input: false,
+        }
+    }
+
+    /// The same error, blamed on the input.
+    pub fn input(self) -> Self {
+        Self {
+            bad_input: true,
+            ..self
+        }
+    }
+}
 
 impl std::fmt::Display for StudyError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
+        f.write_str(&self.message)
     }
 }
 
@@ -233,7 +257,7 @@ struct Layout {
 }
 
 fn layout(s: &Scenario, file: &str) -> Result<Layout, StudyError> {
-    let e = |m: String| StudyError(format!("{file}: {m}"));
+    let e = |m: String| StudyError::run(format!("{file}: {m}"));
     let (pack_stage, _) = pack_scale(s).ok_or_else(|| {
         e("no stage packs a sample (`pack`); the study varies the ball scale and reuses one packed sample".into())
     })?;
@@ -478,10 +502,10 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
     let started = Instant::now();
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path)
-        .map_err(|e| StudyError(format!("{file}: cannot read the file: {e}")))?;
-    let plain =
-        scenario::parse(&text, &file, &st.overrides).map_err(|e| StudyError(e.to_string()))?;
-    let l = layout(&plain, &file)?;
+        .map_err(|e| StudyError::run(format!("{file}: cannot read the file: {e}")).input())?;
+    let plain = scenario::parse(&text, &file, &st.overrides)
+        .map_err(|e| StudyError::run(e.to_string()).input())?;
+    let l = layout(&plain, &file).map_err(StudyError::input)?;
     let m = &plain.motion;
     let base = Knobs {
         platen_speed: l.platen_speed,
@@ -491,9 +515,10 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
         scale: pack_scale(&plain).map(|(_, s)| s).unwrap_or(1.0),
     };
     if matches!(m.time_step, scenario::TimeStepEntry::Fixed(_)) {
-        return Err(StudyError(format!(
+        return Err(StudyError::run(format!(
             "{file}: motion.time_step: the study varies the safety factor of the automatic step; set `time_step = \"auto\"`"
-        )));
+        ))
+        .input());
     }
     let plans = plan(&base, st);
     // validate every run's scenario before anything runs
@@ -501,8 +526,9 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
     for p in &plans {
         let mut o = st.overrides.clone();
         o.extend(assignments(&plain, &l, &p.knobs));
-        let s = scenario::parse(&text, &file, &o)
-            .map_err(|e| StudyError(format!("run `{}`: {e}", describe(p.axis, &p.knobs))))?;
+        let s = scenario::parse(&text, &file, &o).map_err(|e| {
+            StudyError::run(format!("run `{}`: {e}", describe(p.axis, &p.knobs))).input()
+        })?;
         loaded.push(LoadedScenario {
             scenario: s,
             path: path.to_path_buf(),
@@ -517,7 +543,7 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
     }
     let t0 = Instant::now();
     let sample = split_run::run_head(&loaded[1], l.bond_stage)
-        .map_err(|e| StudyError(format!("packing the study sample: {e}")))?;
+        .map_err(|e| StudyError::run(format!("packing the study sample: {e}")))?;
     let pack_seconds = t0.elapsed().as_secs_f64();
     let sample_density = base.density_scaling;
 

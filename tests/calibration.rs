@@ -89,7 +89,7 @@ fn calibration_recovers_known_parameters() {
 fn calibration_refuses_scenarios_without_csb_and_bad_requests() {
     let two_ball = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_elastic.toml");
     let e = Problem::new(&two_ball, &[], None).unwrap_err();
-    assert!(e.0.contains("csb"), "{e}");
+    assert!(e.message.contains("csb"), "{e}");
     let settings = Settings {
         free: vec![FreeParam::Emod, FreeParam::EpsYsc, FreeParam::Rsc],
         targets: Targets {
@@ -107,5 +107,9 @@ fn calibration_refuses_scenarios_without_csb_and_bad_requests() {
         verbose: false,
     };
     let e = calibrate::calibrate(&scenario(), &settings).unwrap_err();
-    assert!(e.0.contains("targets") || e.0.contains("plateau"), "{e}");
+    assert!(
+        e.message.contains("targets") || e.message.contains("plateau"),
+        "{e}"
+    );
+    assert!(e.bad_input, "found before any evaluation: bad input");
 }

@@ -1,6 +1,7 @@
 //! Output folders lose nothing by accident: `--out` naming a file is refused as bad input, a
 //! batch command (sweep, calibrate, study) refuses a folder that holds files unless given
-//! `--force`, and a run that cannot start leaves an earlier run's checkpoint in place.
+//! `--force`, and a run that cannot start leaves an earlier run's checkpoint in place. Bad
+//! input to a batch command exits with status 2, as for `run`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -166,4 +167,36 @@ fn a_summary_written_between_stages_is_not_completed() {
         v["stages"].as_array().is_some_and(|s| s.len() < 3),
         "{text}"
     );
+}
+
+/// Bad input to `calibrate` and `study` (a setting out of range, a scenario the command
+/// cannot use) exits 2 before anything runs, as bad input to `run` does (it exited 1).
+#[test]
+fn bad_input_to_calibrate_and_study_exits_2() {
+    let dir = scratch("batch-input");
+    let target = ["--target", "elastic_modulus_pa=83.2e6", "--free", "emod"];
+    let cases: [(&[&str], &[&str], &str); 3] = [
+        (
+            &["calibrate"],
+            &["--budget", "0"],
+            "--budget 0 is too small",
+        ),
+        (&["calibrate"], &[], "contact.ball_ball.model = \"csb\""),
+        (&["study", "speed-error"], &[], "no stage packs a sample"),
+    ];
+    for (command, extra, message) in cases {
+        let mut c = bin();
+        c.args(command).arg(scenario());
+        if command[0] == "calibrate" {
+            c.args(target);
+        }
+        let o = c
+            .args(extra)
+            .args(["--quiet", "--force", "--out"])
+            .arg(&dir)
+            .output()
+            .expect("csbdem runs");
+        assert_eq!(o.status.code(), Some(2), "{command:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(message), "{command:?}: {}", stderr(&o));
+    }
 }

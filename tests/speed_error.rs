@@ -99,20 +99,20 @@ fn study_compares_every_run_with_its_reference() {
 fn study_refuses_a_scenario_without_bonding_or_loading() {
     let minimal = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/good/minimal.toml");
     let e = speed_error::run(&minimal, &StudySettings::default()).unwrap_err();
-    assert!(e.0.contains("minimal.toml"), "{e}");
-    assert!(e.0.contains("pack"), "{e}");
+    assert!(e.message.contains("minimal.toml"), "{e}");
+    assert!(e.message.contains("pack"), "{e}");
     let bad = StudySettings {
         safeties: vec![1.5],
         ..StudySettings::default()
     };
     let e = speed_error::run(&scenario(), &bad).unwrap_err();
-    assert!(e.0.contains("motion.safety"), "{e}");
+    assert!(e.message.contains("motion.safety"), "{e}");
     let with = |o: &str| StudySettings {
         overrides: vec![o.to_string()],
         ..StudySettings::default()
     };
     let e = speed_error::run(&scenario(), &with("motion.time_step=1e-8")).unwrap_err();
-    assert!(e.0.contains("motion.time_step"), "{e}");
+    assert!(e.message.contains("motion.time_step"), "{e}");
     let e = speed_error::run(&scenario(), &with("stage.load.until={ steps = 100 }")).unwrap_err();
-    assert!(e.0.contains("until.strain"), "{e}");
+    assert!(e.message.contains("until.strain"), "{e}");
 }
