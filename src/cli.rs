@@ -207,10 +207,11 @@ pub enum StudyCommand {
         /// Ball scale of the speed, safety, damping and density runs.
         #[arg(long, default_value_t = 3.0)]
         scale: f64,
-        /// Platen speeds, m/s (the slowest is the reference's).
+        /// Platen speeds, m/s (the slowest of these and the scenario's own is the reference's).
         #[arg(long, value_delimiter = ',', default_values_t = [0.125, 0.25, 0.5, 1.0, 2.0, 4.0])]
         platen_speeds: Vec<f64>,
-        /// Time-step safety factors (the smallest is the reference's).
+        /// Time-step safety factors (the smallest of these and the scenario's own is the
+        /// reference's).
         #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.65, 0.8, 0.95])]
         safeties: Vec<f64>,
         /// Local damping coefficients.

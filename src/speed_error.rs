@@ -131,9 +131,9 @@ pub struct Knobs {
 pub struct StudySettings {
     /// Ball scale of the speed, safety, damping and density axes.
     pub study_scale: f64,
-    /// Platen speeds, m/s (the slowest is the reference's).
+    /// Platen speeds, m/s (the slowest of these and the scenario's own is the reference's).
     pub platen_speeds: Vec<f64>,
-    /// Safety factors (the smallest is the reference's).
+    /// Safety factors (the smallest of these and the scenario's own is the reference's).
     pub safeties: Vec<f64>,
     /// Local damping coefficients.
     pub local_dampings: Vec<f64>,

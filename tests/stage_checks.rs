@@ -246,3 +246,27 @@ until = { steps = 10 }
     let msg = failure.expect("stopped").to_string();
     assert!(msg.contains("has no free ball to follow"), "{msg}");
 }
+
+/// A snapshot strain that the stage's end comes before is reported as not taken (it was
+/// dropped without a word); one that was reached is not.
+#[test]
+fn snapshot_strains_a_stage_never_reached_are_reported() {
+    let (sim, _) = run_text(&platens(
+        0.9,
+        "time_step = 1e-3",
+        r#"
+[[stage]]
+name = "press"
+wall_velocity = [{ wall = "roof", velocity = [0, 0, -0.01] }]
+snapshots = { strains = [0.001, 0.5], vtk = false }
+until = { steps = 200 }
+"#,
+    ));
+    let report = sim
+        .world
+        .resource::<csbdem::systems::output::report::Report>();
+    assert_eq!(
+        report.values.get("snapshots_not_taken"),
+        Some(&serde_json::json!([{ "stage": "press", "strain": 0.5 }]))
+    );
+}

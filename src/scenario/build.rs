@@ -415,6 +415,7 @@ fn no_wall(sim: &mut Simulation, name: &str) -> String {
 /// Records what a stage measured when it ends (packing: porosity, locked-in stress).
 pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
     let st = &s.stages[index];
+    note_snapshots_not_taken(sim, &st.name);
     if st.until.as_ref().is_some_and(|u| u.strain.is_some()) {
         analyse_uniaxial(sim, s);
     }
@@ -436,6 +437,30 @@ pub fn finish_stage(sim: &mut Simulation, s: &Scenario, index: usize) {
             report.set("packing.unbalanced_force_ratio_threshold", r);
         }
     }
+}
+
+/// Snapshot strains the stage asked for and never reached (its end came first): listed in
+/// `summary.json` as `snapshots_not_taken`, so that a missing fabric or VTK frame is seen.
+fn note_snapshots_not_taken(sim: &mut Simulation, stage: &str) {
+    let Some(plan) = sim
+        .world
+        .get_resource::<crate::systems::microstructure::Snapshots>()
+        .and_then(|s| s.plan.clone())
+        .filter(|p| p.stage == stage && p.next < p.targets.len())
+    else {
+        return;
+    };
+    let mut report = sim.world.resource_mut::<Report>();
+    let mut list = match report.values.get("snapshots_not_taken") {
+        Some(serde_json::Value::Array(v)) => v.clone(),
+        _ => Vec::new(),
+    };
+    list.extend(
+        plan.targets[plan.next..]
+            .iter()
+            .map(|e| serde_json::json!({"stage": stage, "strain": e})),
+    );
+    report.set_value("snapshots_not_taken", serde_json::Value::Array(list));
 }
 
 /// After a strain-controlled stage that recorded the stress-strain curve: E, yield strength
