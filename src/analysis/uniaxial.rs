@@ -27,7 +27,9 @@ pub struct UniaxialResult {
     pub peak_stress_pa: f64,
     /// Strain where the curve leaves the elastic line by more than the tolerance.
     pub end_of_linearity_strain: Option<f64>,
-    /// Stress at zero strain (locked-in), Pa.
+    /// Stress of the curve's first row, Pa: the locked-in stress as the loading's first
+    /// record saw it (a row every `every` steps, so a little strain in), not a fit's
+    /// intercept.
     pub initial_stress_pa: f64,
 }
 
