@@ -868,6 +868,8 @@ fn sweep(scenario_path: &std::path::Path, params: &[String], batch: &BatchArgs) 
         eprintln!("error: cannot create {}: {e}", out.display());
         return ExitCode::FAILURE;
     }
+    // Ctrl-C or SIGTERM: the running points write checkpoints, sweep.csv still comes
+    install_interrupt_handler();
     let results = match crate::sweep::run(scenario_path, set, &params, &out, jobs, quiet) {
         Ok(r) => r,
         Err(e) => {
@@ -895,7 +897,13 @@ fn sweep(scenario_path: &std::path::Path, params: &[String], batch: &BatchArgs) 
             out.join("sweep.csv").display()
         );
     }
-    if failed > 0 {
+    if runner::interrupt_requested() {
+        eprintln!(
+            "interrupted: sweep.csv in {} has the points run so far; continue an interrupted point with `csbdem run --resume` on its folder",
+            out.display()
+        );
+        ExitCode::from(INTERRUPTED_EXIT)
+    } else if failed > 0 {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS

@@ -167,10 +167,16 @@ pub fn run(
                         quiet: true,
                         timing: false,
                     };
-                    if !quiet {
-                        eprintln!("sweep: point {i} {:?}", points[i].assignments);
-                    }
-                    let outcome = runner::run(&loaded[i], &opts).map_err(|e| e.to_string());
+                    // after Ctrl-C or SIGTERM the running points write their checkpoints;
+                    // the others are not started, and sweep.csv says so
+                    let outcome = if runner::interrupt_requested() {
+                        Err("not run: the sweep was interrupted".to_string())
+                    } else {
+                        if !quiet {
+                            eprintln!("sweep: point {i} {:?}", points[i].assignments);
+                        }
+                        runner::run(&loaded[i], &opts).map_err(|e| e.to_string())
+                    };
                     if let Ok(mut r) = results.lock() {
                         r[i] = Some(PointResult {
                             point: points[i].clone(),

@@ -200,3 +200,67 @@ fn bad_input_to_calibrate_and_study_exits_2() {
         assert!(stderr(&o).contains(message), "{command:?}: {}", stderr(&o));
     }
 }
+
+/// SIGTERM stops a sweep as it stops a run: the running point writes its checkpoint, the
+/// points not started are not started, `sweep.csv` lists every point with what became of
+/// it, and the exit status is 130 (the sweep died with 143 and wrote no `sweep.csv`).
+#[test]
+fn an_interrupted_sweep_writes_its_table_and_checkpoints() {
+    let dir = scratch("sweep-interrupted");
+    let child = bin()
+        .arg("sweep")
+        .arg(scenario())
+        .args([
+            "--param",
+            "contact.ball_ball.rsc=0.2,0.3",
+            "--set",
+            "stage.reload.until={ steps = 1000000000 }",
+            "--set",
+            "stage.reload.record=[]",
+            "--jobs",
+            "1",
+            "--quiet",
+            "--force",
+            "--out",
+        ])
+        .arg(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("csbdem starts");
+    // the first point's first stage has ended: it is running its long stage
+    let start = std::time::Instant::now();
+    while !std::fs::read_dir(&dir)
+        .is_ok_and(|mut d| d.any(|e| e.is_ok_and(|e| e.path().join("summary.json").exists())))
+    {
+        assert!(
+            start.elapsed().as_secs() < 60,
+            "the first point never got going"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(kill.success());
+    let o = child.wait_with_output().expect("the sweep ends");
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("interrupted: sweep.csv"),
+        "{}",
+        stderr(&o)
+    );
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).expect("sweep.csv");
+    assert_eq!(csv.lines().count(), 3, "a header and both points: {csv}");
+    let checkpoints = std::fs::read_dir(&dir)
+        .expect("the folder")
+        .filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.path().join("checkpoint.csbs").exists())
+        })
+        .count();
+    assert_eq!(
+        checkpoints, 1,
+        "the running point's checkpoint, and only its"
+    );
+}
