@@ -38,6 +38,7 @@ use crate::sample::SampleState;
 use crate::scenario::{self, LoadedScenario, ModelKind, Scenario};
 use crate::split_run;
 use crate::systems::output::atomic;
+use crate::systems::output::recorders::csv_field;
 
 /// Why a calibration could not run.
 #[derive(Clone, Debug, PartialEq)]
@@ -1166,7 +1167,7 @@ pub fn csv(c: &Calibration) -> String {
             e.outcome
                 .as_ref()
                 .err()
-                .map(|m| format!("\"{}\"", m.replace('"', "'")))
+                .map(|m| csv_field(m))
                 .unwrap_or_default()
         ));
     }

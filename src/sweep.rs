@@ -15,6 +15,7 @@ use crate::runner::{self, RunOptions};
 use crate::scenario::{self, LoadedScenario, ScenarioError};
 use crate::systems::output::atomic;
 use crate::systems::output::plot::{LineChart, Series, SeriesStyle};
+use crate::systems::output::recorders::csv_field;
 
 /// One swept key and its values (as TOML literals).
 #[derive(Clone, Debug, PartialEq)]
@@ -55,16 +56,6 @@ pub fn parse_param(text: &str) -> Result<Param, String> {
         key: key.trim().to_string(),
         values,
     })
-}
-
-/// A CSV field: quoted (with `""` for a quote) when it holds a comma, a quote or a line
-/// break, as an array value (`[0.0,0.0,-0.1]`) does.
-pub fn csv_field(text: &str) -> String {
-    if text.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_string()
-    }
 }
 
 /// The keys of `params`, each once: a key swept twice would run only its last values while
@@ -271,14 +262,6 @@ pub fn read_curve(path: &Path) -> Option<Vec<(f64, f64)>> {
 
 #[cfg(test)]
 mod tests {
-
-    #[test]
-    fn a_field_with_a_comma_or_quote_is_quoted() {
-        assert_eq!(csv_field("0.2"), "0.2");
-        assert_eq!(csv_field("[0.0,0.0,-0.1]"), "\"[0.0,0.0,-0.1]\"");
-        assert_eq!(csv_field("\"a\""), "\"\"\"a\"\"\"");
-    }
-
     use super::*;
 
     #[test]

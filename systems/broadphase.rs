@@ -1274,27 +1274,23 @@ fn critical_time_step(
             k = kn;
             kr = ks * r * r;
         }
+        // 1 without dashpots, so undamped scenes keep their bits (and an inertia that
+        // underflows to 0 keeps its step of 0, not 0 / 0)
         let shrink = |c: f64, inertia: f64, k: f64| {
+            if c == 0.0 {
+                return 1.0;
+            }
             let zeta = c / (2.0 * (inertia * k).sqrt());
-            (1.0 + zeta * zeta).sqrt() - zeta
+            // sqrt(1 + zeta^2) - zeta without the cancellation at large zeta
+            1.0 / ((1.0 + zeta * zeta).sqrt() + zeta)
         };
         let mut best = f64::INFINITY;
         if k > 0.0 {
-            let undamped = (m / k).sqrt();
-            best = best.min(if cn > 0.0 {
-                undamped * shrink(cn, m, k)
-            } else {
-                undamped
-            });
+            best = best.min((m / k).sqrt() * shrink(cn, m, k));
         }
         if rotation && kr > 0.0 {
             let inertia = balls.inertia[i];
-            let undamped = (inertia / kr).sqrt();
-            best = best.min(if cr > 0.0 {
-                undamped * shrink(cr, inertia, kr)
-            } else {
-                undamped
-            });
+            best = best.min((inertia / kr).sqrt() * shrink(cr, inertia, kr));
         }
         best
     })

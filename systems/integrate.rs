@@ -110,13 +110,7 @@ pub fn integrate_translation(
         })
         .reduce(
             || (None, 0.0),
-            |(x, lx), (y, ly)| {
-                let bad = match (x, y) {
-                    (Some(a), Some(b)) => Some(a.min(b)),
-                    (a, b) => a.or(b),
-                };
-                (bad, lx.max(ly))
-            },
+            |(x, lx), (y, ly)| (earliest(x, y), lx.max(ly)),
         );
     if let Some(mut travel) = travel {
         travel.since_taken += largest.sqrt();
@@ -134,6 +128,14 @@ pub fn integrate_translation(
                 dt, time_step.critical
             ),
         );
+    }
+}
+
+/// The first of two tasks' first bad rows: the same row whatever the tasks' grouping.
+fn earliest(x: Option<usize>, y: Option<usize>) -> Option<usize> {
+    match (x, y) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
     }
 }
 
@@ -188,13 +190,7 @@ pub fn integrate_rotation(
                 .find(|&k| !w[k].0.is_finite())
                 .map(|k| c * ROWS_PER_TASK + k)
         })
-        .reduce(
-            || None,
-            |x, y| match (x, y) {
-                (Some(a), Some(b)) => Some(a.min(b)),
-                (a, b) => a.or(b),
-            },
-        );
+        .reduce(|| None, earliest);
     if let Some(row) = bad {
         health.fail(
             clock.step,

@@ -63,6 +63,17 @@ fn platen(world: &mut World, id: WallId) -> Option<(WallPlane, WallForce, WallVe
     ))
 }
 
+/// The compressive force the balls put on a platen, N: they push it against its normal.
+pub fn platen_load(plane: &WallPlane, force: &WallForce) -> f64 {
+    -force.0.dot(plane.normal)
+}
+
+/// The spec's axial stress: the mean of the two platens' loads over the area, Pa (the
+/// servo drives the same number the specimen reading reports).
+pub fn axial_stress(load: f64, other_load: f64, area: f64) -> f64 {
+    0.5 * (load + other_load) / area
+}
+
 /// The platen gap measured along the bottom platen's normal, m.
 pub fn platen_gap(world: &mut World, top: WallId, bottom: WallId) -> Option<f64> {
     let (t, _, _) = platen(world, top)?;
@@ -88,18 +99,13 @@ fn reading(world: &mut World, back: f64) -> Option<SpecimenReading> {
     let spec = world.get_resource::<Specimen>()?.clone();
     let (tp, tf, tv) = platen(world, spec.top)?;
     let (bp, bf, bv) = platen(world, spec.bottom)?;
-    let (top_point, bottom_point) = if back == 0.0 {
-        (tp.point, bp.point)
-    } else {
-        (tp.point - tv.0 * back, bp.point - bv.0 * back)
-    };
-    let gap = (top_point - bottom_point).dot(bp.normal);
-    // balls push a platen against its normal: compression = -F . n
-    let top_force = -tf.0.dot(tp.normal);
-    let bottom_force = -bf.0.dot(bp.normal);
+    // `back` = 0 gives the points themselves, bit for bit
+    let gap = ((tp.point - tv.0 * back) - (bp.point - bv.0 * back)).dot(bp.normal);
+    let top_force = platen_load(&tp, &tf);
+    let bottom_force = platen_load(&bp, &bf);
     Some(SpecimenReading {
         strain: (spec.initial_height - gap) / spec.initial_height,
-        stress: 0.5 * (top_force + bottom_force) / spec.area,
+        stress: axial_stress(top_force, bottom_force, spec.area),
         top_force,
         bottom_force,
     })

@@ -24,6 +24,7 @@ use crate::components::*;
 use crate::resources::{SimClock, TimeStep};
 use crate::simulation::{Plugin, Simulation, StepSystems};
 use crate::systems::broadphase::ContactAdjacency;
+use crate::systems::loading;
 use crate::table::single_chunk;
 
 /// The stress a servo aims at as a function of time, Pa (compression positive).
@@ -171,7 +172,7 @@ pub fn servo_walls(
     adjacency: Res<ContactAdjacency>,
     clock: Res<SimClock>,
     time_step: Res<TimeStep>,
-    specimen: Option<Res<crate::systems::loading::Specimen>>,
+    specimen: Option<Res<loading::Specimen>>,
 ) {
     // the specimen's other platen, whose force the axial stress averages with the driven one's
     let far = specimen.and_then(|sp| match servo.wall {
@@ -179,12 +180,11 @@ pub fn servo_walls(
         w if w == sp.bottom => Some(sp.top),
         _ => None,
     });
-    // balls push a wall against its normal: compression = -F . n
-    let far_force = far.and_then(|id| {
+    let far_load = far.and_then(|id| {
         walls
             .iter()
             .find(|(w, ..)| **w == id)
-            .map(|(_, plane, force, _)| -force.0.dot(plane.normal))
+            .map(|(_, plane, force, _)| loading::platen_load(plane, force))
     });
     let Some((_, plane, force, mut velocity)) =
         walls.iter_mut().find(|(id, ..)| **id == servo.wall)
@@ -206,9 +206,9 @@ pub fn servo_walls(
             }
         }
     }
-    let own = -force.0.dot(plane.normal);
-    let measured = match far_force {
-        Some(f) => 0.5 * (own + f) / servo.area,
+    let own = loading::platen_load(plane, force);
+    let measured = match far_load {
+        Some(f) => loading::axial_stress(own, f, servo.area),
         None => own / servo.area,
     };
     let target = servo.target.at(clock.time);
@@ -251,13 +251,10 @@ pub fn start_servo(
 /// specimen stress of the last step. The error is a message.
 pub fn start_from_entry(world: &mut World, e: &crate::scenario::ServoEntry) -> Result<(), String> {
     use crate::scenario::{ServoTargetKind, StressEntry};
-    let Some(area) = world
-        .get_resource::<crate::systems::loading::Specimen>()
-        .map(|s| s.area)
-    else {
+    let Some(area) = world.get_resource::<loading::Specimen>().map(|s| s.area) else {
         return Err("no specimen is defined: add `specimen = { top, bottom, area }`".into());
     };
-    let current = crate::systems::loading::read_specimen(world).map(|r| r.stress);
+    let current = loading::read_specimen(world).map(|r| r.stress);
     let value = |v: &Option<StressEntry>| -> Result<f64, String> {
         match v {
             Some(StressEntry::Pa(x)) => Ok(*x),

@@ -35,12 +35,21 @@ specimen = {{ top = "roof", bottom = "floor", area = 0.5 }}
     )
 }
 
-fn run_text(text: &str) -> (csbdem::Simulation, Vec<u64>) {
+/// Runs a scenario's text: the simulation, the completed stages' steps, and the failure's
+/// message if it stopped.
+fn run_protocol_text(text: &str) -> (csbdem::Simulation, Vec<u64>, Option<String>) {
     let s = scenario::parse(text, "stage_checks.toml", &[]).expect("scenario is valid");
     let mut sim = build::simulation(&s);
     let (records, failure) = run_protocol(&mut sim, &s, "stage_checks.toml", true, |_, _| Ok(()));
+    let steps = records.iter().map(|r| r.steps).collect();
+    (sim, steps, failure.map(|e| e.to_string()))
+}
+
+/// Runs a scenario's text that must complete.
+fn run_text(text: &str) -> (csbdem::Simulation, Vec<u64>) {
+    let (sim, steps, failure) = run_protocol_text(text);
     assert!(failure.is_none(), "{failure:?}");
-    (sim, records.iter().map(|r| r.steps).collect())
+    (sim, steps)
 }
 
 /// The roof moves up at 0.1 m/s, 1 ms a step: 1% extension of the 1 m gap takes 100 steps.
@@ -216,10 +225,8 @@ until = { steps = 100 }
 max_steps = 5
 "#,
     );
-    let s = scenario::parse(&text, "stage_checks.toml", &[]).expect("scenario is valid");
-    let mut sim = build::simulation(&s);
-    let (records, failure) = run_protocol(&mut sim, &s, "stage_checks.toml", true, |_, _| Ok(()));
-    let msg = failure.expect("the budget stops it").to_string();
+    let (_, records, failure) = run_protocol_text(&text);
+    let msg = failure.expect("the budget stops it");
     assert!(
         msg.contains("stage `short` did not reach its end condition within 5 steps"),
         "{msg}"
@@ -240,10 +247,8 @@ name = "wait"
 until = { steps = 10 }
 "#,
     );
-    let s = scenario::parse(&text, "stage_checks.toml", &[]).expect("scenario is valid");
-    let mut sim = build::simulation(&s);
-    let (_, failure) = run_protocol(&mut sim, &s, "stage_checks.toml", true, |_, _| Ok(()));
-    let msg = failure.expect("stopped").to_string();
+    let (_, _, failure) = run_protocol_text(&text);
+    let msg = failure.expect("stopped");
     assert!(msg.contains("has no free ball to follow"), "{msg}");
 }
 

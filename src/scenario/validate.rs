@@ -158,7 +158,7 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
                 format!("`{}` names two stages", st.name),
             ));
         }
-        stage(st, &k, s)?;
+        stage(st, i, &k, s)?;
     }
     one_packing(s)?;
     if s.bodies.sample.is_none() {
@@ -556,17 +556,14 @@ fn motion(m: &Motion) -> Result<(), Failure> {
     Ok(())
 }
 
-fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
+/// Checks stage `index` (`st`, keys under `k`).
+fn stage(st: &Stage, index: usize, k: &str, s: &Scenario) -> Result<(), Failure> {
     let nballs = s.bodies.balls.len() as u32;
     // ids are known here only when every ball is listed: balls from a file or a packing
     // are counted when the stage starts
     let listed_only = s.bodies.sample.is_none()
         && s.bodies.xyzr.is_none()
-        && !s
-            .stages
-            .iter()
-            .take_while(|o| o.name != st.name)
-            .any(|o| o.pack.is_some());
+        && !s.stages[..index].iter().any(|o| o.pack.is_some());
     for (i, a) in st.ball_velocity.iter().enumerate() {
         let kk = format!("{k}.ball_velocity[{i}]");
         vector(&format!("{kk}.velocity"), a.velocity)?;
@@ -668,7 +665,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         }
     }
     if let Some(b) = &st.bond {
-        bond_model(st, k, s)?;
+        bond_model(index, k, s)?;
         finite(&format!("{k}.bond.gap_tolerance"), b.gap_tolerance)?;
         if b.gap_tolerance < 0.0 {
             return Err((
@@ -678,7 +675,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         }
     }
     if let Some(sv) = &st.servo {
-        servo(sv, &format!("{k}.servo"), specimen_defined(st, s))?;
+        servo(sv, &format!("{k}.servo"), specimen_defined(s, index))?;
     }
     for (i, r) in st.record.iter().enumerate() {
         if r.every == 0 {
@@ -694,7 +691,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
             ));
         }
         // the table's rows are the specimen's readings: without one nothing would be written
-        if r.table == TableKind::StressStrain && !specimen_defined(st, s) {
+        if r.table == TableKind::StressStrain && !specimen_defined(s, index) {
             return Err((
                 format!("{k}.record[{i}].table"),
                 "\"stress_strain\" needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage".into(),
@@ -702,7 +699,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
         }
     }
     if let Some(sn) = &st.snapshots {
-        snapshots(sn, &format!("{k}.snapshots"), st, s)?;
+        snapshots(sn, &format!("{k}.snapshots"), index, s)?;
     }
     if let Some(u) = &st.until {
         let set = [
@@ -745,7 +742,7 @@ fn stage(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
                     "0 holds at once: give a strain in [-1, 1) other than 0 (compression positive, extension negative)".into(),
                 ));
             }
-            if !specimen_defined(st, s) {
+            if !specimen_defined(s, index) {
                 return Err((format!("{k}.until.strain"), "needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage".into()));
             }
         }
@@ -781,10 +778,9 @@ const MAX_PACKED_BALLS: f64 = 1e8;
 
 /// A bond acts only under a bonded ball-ball model: the one in force at this stage or one
 /// that a later stage switches to.
-fn bond_model(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
+fn bond_model(index: usize, k: &str, s: &Scenario) -> Result<(), Failure> {
     let bonded =
         |m: &ContactModelEntry| matches!(m.model, ModelKind::LinearContactBond | ModelKind::Csb);
-    let index = s.stages.iter().position(|o| o.name == st.name).unwrap_or(0);
     fn switch(o: &Stage) -> Option<&ContactModelEntry> {
         o.contact.as_ref().and_then(|c| c.ball_ball.as_ref())
     }
@@ -806,16 +802,12 @@ fn bond_model(st: &Stage, k: &str, s: &Scenario) -> Result<(), Failure> {
     ))
 }
 
-/// Whether this stage or an earlier one defines the specimen.
-fn specimen_defined(st: &Stage, s: &Scenario) -> bool {
-    s.stages
-        .iter()
-        .take_while(|o| o.name != st.name)
-        .any(|o| o.specimen.is_some())
-        || st.specimen.is_some()
+/// Whether stage `index` or an earlier one defines the specimen.
+fn specimen_defined(s: &Scenario, index: usize) -> bool {
+    s.stages[..=index].iter().any(|o| o.specimen.is_some())
 }
 
-fn snapshots(sn: &SnapshotsEntry, k: &str, st: &Stage, s: &Scenario) -> Result<(), Failure> {
+fn snapshots(sn: &SnapshotsEntry, k: &str, index: usize, s: &Scenario) -> Result<(), Failure> {
     for (i, e) in sn.strains.iter().enumerate() {
         in_range(&format!("{k}.strains[{i}]"), *e, -1.0, 1.0, true)?;
         if i > 0 && *e <= sn.strains[i - 1] {
@@ -837,7 +829,7 @@ fn snapshots(sn: &SnapshotsEntry, k: &str, st: &Stage, s: &Scenario) -> Result<(
     if sn.vtk_every == Some(0) {
         return Err((format!("{k}.vtk_every"), "must be >= 1".into()));
     }
-    if !specimen_defined(st, s) {
+    if !specimen_defined(s, index) {
         return Err((
             k.to_string(),
             "needs a specimen: add `specimen = { top, bottom, area }` to this or an earlier stage"

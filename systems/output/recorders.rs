@@ -71,6 +71,16 @@ impl Table {
     }
 }
 
+/// A CSV text field: quoted, with `""` for a quote, when it holds a comma, a quote or a line
+/// break (an array value such as `[0.0,0.0,-0.1]`, an error message), as RFC 4180 reads it.
+pub fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
 /// All recorded tables and which are recording in the current stage (and how often).
 #[derive(Resource, Default, Debug)]
 pub struct Recorders {
@@ -137,16 +147,13 @@ pub fn record_tables(world: &mut World) {
         && let Some(row) = stress_strain_row(world, t_force)
     {
         // every column but the servo target (NaN without a servo) is a number
-        if let Some((name, v)) = STRESS_STRAIN_COLUMNS
-            .iter()
-            .zip(&row)
-            .find(|(name, v)| **name != "target_stress_pa" && !v.is_finite())
-        {
-            world.resource_mut::<Health>().fail(
-                clock.step,
-                format!("the stress-strain reading is not finite ({name} = {v})"),
-                "the run is unstable: try a smaller safety factor or time step".into(),
-            );
+        let checked = STRESS_STRAIN_COLUMNS.iter().zip(row.iter().copied());
+        if fails_unless_finite(
+            world,
+            "stress-strain reading",
+            checked,
+            Some("target_stress_pa"),
+        ) {
             return;
         }
         world
@@ -159,16 +166,8 @@ pub fn record_tables(world: &mut World) {
     }
     if due(world, TableKind::Energy) {
         let row = energy_row(world, t_force);
-        if let Some(bad) = ["time", "kinetic_energy", "elastic_energy"]
-            .iter()
-            .zip(row)
-            .find(|(_, v)| !v.is_finite())
-        {
-            world.resource_mut::<Health>().fail(
-                clock.step,
-                format!("the energy is not finite ({} = {})", bad.0, bad.1),
-                "the run is unstable: try a smaller safety factor or time step".into(),
-            );
+        let checked = ["time", "kinetic_energy", "elastic_energy"].iter().zip(row);
+        if fails_unless_finite(world, "energy", checked, None) {
             return;
         }
         let mut rec = world.resource_mut::<Recorders>();
@@ -192,6 +191,27 @@ pub fn record_tables(world: &mut World) {
                 row[1] + row[2],
             ]);
     }
+}
+
+/// Fails the step if a column of a row (but the one `may_be_nan`) is not a number: a row that is not
+/// finite is a diagnosis, not a line of a file. Returns whether it failed.
+fn fails_unless_finite<'a>(
+    world: &mut World,
+    what: &str,
+    mut columns: impl Iterator<Item = (&'a &'static str, f64)>,
+    may_be_nan: Option<&str>,
+) -> bool {
+    let Some((name, v)) = columns.find(|(name, v)| Some(**name) != may_be_nan && !v.is_finite())
+    else {
+        return false;
+    };
+    let step = world.resource::<SimClock>().step;
+    world.resource_mut::<Health>().fail(
+        step,
+        format!("the {what} is not finite ({name} = {v})"),
+        "the run is unstable: try a smaller safety factor or time step".into(),
+    );
+    true
 }
 
 /// A row of the specimen as the step's forces saw it: strain from the platens before this
@@ -282,4 +302,16 @@ fn energy_row(world: &mut World, time: f64) -> [f64; 3] {
         }
     }
     [time, kinetic, elastic]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_field_with_a_comma_or_quote_is_quoted() {
+        assert_eq!(csv_field("0.2"), "0.2");
+        assert_eq!(csv_field("[0.0,0.0,-0.1]"), "\"[0.0,0.0,-0.1]\"");
+        assert_eq!(csv_field("\"a\""), "\"\"\"a\"\"\"");
+    }
 }
