@@ -92,7 +92,8 @@ pub enum Command {
         /// included), not from the file on disk: editing the file does not change a resumed run.
         #[arg(long, value_name = "DIR", conflicts_with_all = ["scenario", "out", "set", "force"])]
         resume: Option<PathBuf>,
-        /// Overwrite the outputs in an output folder that already holds files.
+        /// Write into an output folder that already holds files: the files the earlier
+        /// run's summary.json lists are removed first, other files are kept.
         #[arg(long)]
         force: bool,
         /// Worker threads (default: all cores); results do not depend on it.

@@ -26,7 +26,7 @@ use crate::simulation::{Simulation, StepSystems};
 use crate::systems::broadphase::NeighborList;
 use crate::systems::output::recorders::Recorders;
 use crate::systems::output::report::Report;
-use crate::systems::output::{atomic, figures};
+use crate::systems::output::{atomic, earlier_run, figures};
 use crate::systems::packing::RadiusGrowth;
 use crate::systems::statistics::{Measurements, measure};
 use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
@@ -178,6 +178,16 @@ pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError
         if stale.exists() {
             std::fs::remove_file(&stale)
                 .map_err(|e| RunError::Io(format!("cannot remove {}: {e}", stale.display())))?;
+        }
+        // only a forced run finds an earlier run's files here
+        let removed = earlier_run::remove_earlier_outputs(&opts.out_dir)
+            .map_err(|e| RunError::Io(e.to_string()))?;
+        if !removed.is_empty() && !opts.quiet {
+            eprintln!(
+                "removed {} files of the earlier run in {} (listed in its summary.json)",
+                removed.len(),
+                opts.out_dir.display()
+            );
         }
         if opts.timing {
             sim.add_plugin(StepTimingPlugin);
@@ -637,7 +647,7 @@ fn write_outputs(
         failure,
         files,
     );
-    let path = dir.join("summary.json");
+    let path = dir.join(earlier_run::SUMMARY);
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default();
     atomic::write(&path, text.as_bytes()).map_err(|e| io(e, &path))?;
     Ok(summary)

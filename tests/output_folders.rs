@@ -264,3 +264,52 @@ fn an_interrupted_sweep_writes_its_table_and_checkpoints() {
         "the running point's checkpoint, and only its"
     );
 }
+
+/// `run --force` into a folder of an earlier, different run removes the files that run's
+/// summary lists, so that none of its tables passes for the new run's; a file the summary
+/// does not list stays.
+#[test]
+fn a_forced_run_removes_the_earlier_run_s_outputs_and_nothing_else() {
+    let dir = scratch("forced");
+    let elastic = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_elastic.toml");
+    let first = bin()
+        .args(["run", "--quiet", "--out"])
+        .arg(&dir)
+        .arg(&elastic)
+        .output()
+        .expect("csbdem runs");
+    assert!(first.status.success(), "{}", stderr(&first));
+    assert!(
+        dir.join("energy.csv").exists(),
+        "the elastic run records energy"
+    );
+    std::fs::write(dir.join("notes.txt"), "mine").expect("a user's file");
+    let second = bin()
+        .args(["run", "--force", "--out"])
+        .arg(&dir)
+        .arg(scenario())
+        .output()
+        .expect("csbdem runs");
+    assert!(second.status.success(), "{}", stderr(&second));
+    assert!(
+        stderr(&second).contains("files of the earlier run"),
+        "{}",
+        stderr(&second)
+    );
+    assert!(
+        !dir.join("energy.csv").exists(),
+        "the earlier run's energy table is gone"
+    );
+    assert!(
+        dir.join("contact_force.csv").exists(),
+        "the new run's table"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("notes.txt")).expect("kept"),
+        "mine"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(summary["scenario"], "two_ball_csb", "the new run's summary");
+}

@@ -2,6 +2,7 @@
 
 pub mod atomic;
 pub mod cycles;
+pub mod earlier_run;
 pub mod figures;
 pub mod microstructure;
 pub mod plot;
