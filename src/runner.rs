@@ -236,6 +236,11 @@ pub struct RunPosition {
     pub rebuilds_at_start: u64,
 }
 
+/// The stage a run stopped in (an error, a budget, an interruption), as far as it got:
+/// `summary.json`'s `stopped_stage`.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct StoppedStage(pub StageRecord);
+
 /// What one stage did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageRecord {
@@ -319,6 +324,7 @@ pub fn run_protocol_from(
             (sim.time(), 0, r0)
         };
         let stage_start = Instant::now();
+        let mut taken = k0;
         let result = match &st.until {
             Some(until) => {
                 let mut pause = |sim: &mut Simulation, k: u64| {
@@ -338,13 +344,21 @@ pub fn run_protocol_from(
                     t0,
                     k0,
                 };
-                run_stage(sim, &run, &mut progress, &mut pause)
+                run_stage(sim, &run, &mut progress, &mut pause, &mut taken)
             }
             None => Ok(0),
         };
         let steps = match result {
             Ok(n) => n,
             Err(e) => {
+                // the summary says how far the stage got, beside the stages that ended
+                sim.world.insert_resource(StoppedStage(StageRecord {
+                    name: st.name.clone(),
+                    steps: taken,
+                    simulated_time_s: sim.time() - t0,
+                    wall_seconds: stage_start.elapsed().as_secs_f64(),
+                    neighbour_rebuilds: neighbour_rebuilds(sim).saturating_sub(r0),
+                }));
                 failure = Some(e);
                 break;
             }
@@ -464,12 +478,14 @@ struct StageRun<'a> {
 }
 
 /// Steps one stage until its condition holds; returns the steps taken. `pause` runs after
-/// every step that does not end the stage, with the steps taken so far.
+/// every step that does not end the stage, with the steps taken so far; `taken` holds them
+/// too, for a stage that stops with an error.
 fn run_stage(
     sim: &mut Simulation,
     stage: &StageRun,
     progress: &mut Progress,
     pause: &mut impl FnMut(&mut Simulation, u64) -> Result<(), RunError>,
+    taken: &mut u64,
 ) -> Result<u64, RunError> {
     let (until, name, t0) = (stage.until, stage.name, stage.t0);
     // a step count below the budget ends the stage; above it, the budget stops it as it
@@ -482,6 +498,7 @@ fn run_stage(
     let mut first_ratio: Option<f64> = None;
     for k in stage.k0 + 1..=budget {
         sim.step().map_err(RunError::Unstable)?;
+        *taken = k;
         let (done, fraction) = condition(sim, until, k, t0, &mut first_ratio);
         progress.update(name, fraction);
         if done {
@@ -728,17 +745,16 @@ fn summary(
         finite_or_null(m.unbalanced_force_ratio),
     );
     out.insert("kinetic_energy_j".into(), json!(m.kinetic_energy));
+    let record = |r: &StageRecord| json!({"name": r.name, "steps": r.steps, "simulated_time_s": r.simulated_time_s, "wall_seconds": r.wall_seconds, "neighbour_rebuilds": r.neighbour_rebuilds});
     out.insert(
         "stages".into(),
-        Value::Array(
-            stages
-                .iter()
-                .map(|r| {
-                    json!({"name": r.name, "steps": r.steps, "simulated_time_s": r.simulated_time_s, "wall_seconds": r.wall_seconds, "neighbour_rebuilds": r.neighbour_rebuilds})
-                })
-                .collect(),
-        ),
+        Value::Array(stages.iter().map(record).collect()),
     );
+    if failure.is_some()
+        && let Some(StoppedStage(r)) = sim.world.get_resource::<StoppedStage>()
+    {
+        out.insert("stopped_stage".into(), record(r));
+    }
     if let Some(r) = sim.world.get_resource::<Report>() {
         r.merge_into(&mut out);
     }

@@ -313,3 +313,26 @@ fn a_forced_run_removes_the_earlier_run_s_outputs_and_nothing_else() {
             .expect("json");
     assert_eq!(summary["scenario"], "two_ball_csb", "the new run's summary");
 }
+
+/// A run that stops inside a stage (here its step budget) says in `summary.json` how far
+/// that stage got (`stopped_stage`), beside the stages that ended.
+#[test]
+fn the_summary_names_the_stage_a_run_stopped_in() {
+    let dir = scratch("stopped");
+    let o = bin()
+        .args(["run", "--quiet", "--threads", "1", "--out"])
+        .arg(&dir)
+        .arg(scenario())
+        .args(["--set", "stage.unload.max_steps=7"])
+        .output()
+        .expect("csbdem runs");
+    assert!(!o.status.success(), "the budget stops the run");
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(v["completed"], serde_json::json!(false), "{text}");
+    assert_eq!(v["stages"].as_array().map(Vec::len), Some(1), "{text}");
+    assert_eq!(v["stopped_stage"]["name"], "unload", "{text}");
+    assert_eq!(v["stopped_stage"]["steps"], 7, "{text}");
+    let load_steps = v["stages"][0]["steps"].as_u64().expect("steps");
+    assert_eq!(v["steps"].as_u64(), Some(load_steps + 7), "{text}");
+}
