@@ -49,16 +49,27 @@ impl Table {
         )
     }
 
-    /// CSV text: a header line and one line per row, numbers in shortest round-trip form.
+    /// CSV text: a header line and one line per row, numbers in shortest round-trip form,
+    /// counts and indices ([`COUNT_COLUMNS`]) as integers.
     pub fn to_csv(&self) -> String {
         let mut s = self.columns.join(",");
         s.push('\n');
+        let counts: Vec<bool> = self
+            .columns
+            .iter()
+            .map(|c| COUNT_COLUMNS.contains(c))
+            .collect();
         for r in &self.rows {
             for (i, v) in r.iter().enumerate() {
                 if i > 0 {
                     s.push(',');
                 }
-                let _ = write!(s, "{v:?}");
+                // a count is a whole number well inside f64's exact integers
+                if counts.get(i) == Some(&true) && v.fract() == 0.0 && v.abs() < 9.0e15 {
+                    let _ = write!(s, "{}", *v as i64);
+                } else {
+                    let _ = write!(s, "{v:?}");
+                }
             }
             s.push('\n');
         }
@@ -70,6 +81,18 @@ impl Table {
         super::atomic::write(path, self.to_csv().as_bytes())
     }
 }
+
+/// Columns that hold counts or indices (steps, ball ids, contacts, cycles): written as
+/// integers, `15567` rather than `15567.0`.
+pub const COUNT_COLUMNS: [&str; 7] = [
+    "step",
+    "ball_a",
+    "ball_b",
+    "cycle",
+    "yielded_contacts",
+    "broken_bonds",
+    "contacts",
+];
 
 /// A CSV text field: quoted, with `""` for a quote, when it holds a comma, a quote or a line
 /// break (an array value such as `[0.0,0.0,-0.1]`, an error message), as RFC 4180 reads it.
@@ -313,5 +336,18 @@ mod tests {
         assert_eq!(csv_field("0.2"), "0.2");
         assert_eq!(csv_field("[0.0,0.0,-0.1]"), "\"[0.0,0.0,-0.1]\"");
         assert_eq!(csv_field("\"a\""), "\"\"\"a\"\"\"");
+    }
+
+    /// Counts are written as integers, every other column in round-trip form, and a count
+    /// that is not a whole number (none should be) keeps its digits.
+    #[test]
+    fn counts_are_written_as_integers() {
+        let mut t = Table::new(&["step", "strain", "contacts", "target_stress_pa"]);
+        t.rows.push(vec![100.0, 0.5, 15567.0, f64::NAN]);
+        t.rows.push(vec![200.0, 1.0, 2.5, 3.0]);
+        assert_eq!(
+            t.to_csv(),
+            "step,strain,contacts,target_stress_pa\n100,0.5,15567,NaN\n200,1.0,2.5,3.0\n"
+        );
     }
 }
