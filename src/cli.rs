@@ -851,7 +851,7 @@ fn sweep(scenario_path: &std::path::Path, params: &[String], batch: &BatchArgs) 
         .iter()
         .map(|p| crate::sweep::parse_param(p))
         .collect();
-    let params = match params.and_then(|p| crate::sweep::check_distinct_keys(&p).map(|()| p)) {
+    let params = match params {
         Ok(p) => p,
         Err(e) => {
             eprintln!("error: {e}");
@@ -865,19 +865,21 @@ fn sweep(scenario_path: &std::path::Path, params: &[String], batch: &BatchArgs) 
             return ExitCode::from(2);
         }
     };
+    // every point checked before a folder is made
+    let (points, loaded) = match crate::sweep::load_points(scenario_path, set, &params, &out) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
     if let Err(e) = std::fs::create_dir_all(&out) {
         eprintln!("error: cannot create {}: {e}", out.display());
         return ExitCode::FAILURE;
     }
     // Ctrl-C or SIGTERM: the running points write checkpoints, sweep.csv still comes
     install_interrupt_handler();
-    let results = match crate::sweep::run(scenario_path, set, &params, &out, jobs, quiet) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
+    let results = crate::sweep::run(&points, &loaded, jobs, quiet);
     if let Err(e) = crate::sweep::write_outputs(&out, &params, &results) {
         eprintln!(
             "error: cannot write the sweep outputs in {}: {e}",

@@ -58,18 +58,42 @@ pub fn parse_param(text: &str) -> Result<Param, String> {
     })
 }
 
-/// The keys of `params`, each once: a key swept twice would run only its last values while
-/// `sweep.csv` reported the first.
-pub fn check_distinct_keys(params: &[Param]) -> Result<(), String> {
+/// The keys of `params`, each once, as `canonical` resolves them (a stage by name or by
+/// index is one key): a key swept twice would run only its last values while `sweep.csv`
+/// reported the first.
+pub fn check_distinct_keys(
+    params: &[Param],
+    canonical: impl Fn(&str) -> String,
+) -> Result<(), String> {
+    let keys: Vec<String> = params.iter().map(|p| canonical(&p.key)).collect();
     for (i, p) in params.iter().enumerate() {
-        if params[..i].iter().any(|o| o.key == p.key) {
+        if let Some(o) = params[..i].iter().zip(&keys).find(|(_, k)| **k == keys[i]) {
+            let same = if o.0.key == p.key {
+                String::new()
+            } else {
+                format!(" (as `{}`)", o.0.key)
+            };
             return Err(format!(
-                "--param `{}` is given twice: give all its values in one --param",
+                "--param `{}` is given twice{same}: give all its values in one --param",
                 p.key
             ));
         }
     }
     Ok(())
+}
+
+/// A point folder's name from its values: letters, digits and `.=+-` kept, anything else
+/// (a `/`, a space, a quote) as `_`, so that a value never names a folder outside `--out`.
+fn folder_label(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || "._=+-".contains(c) {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 /// One grid point: its overrides and folder.
@@ -104,7 +128,7 @@ pub fn grid(params: &[Param], out: &Path) -> Vec<Point> {
                 .iter()
                 .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
                 .collect();
-            let dir = out.join(format!("point_{i:02}_{}", label.join("_")));
+            let dir = out.join(folder_label(&format!("point_{i:02}_{}", label.join("_"))));
             Point { assignments, dir }
         })
         .collect()
@@ -119,16 +143,26 @@ pub struct PointResult {
     pub outcome: Result<Value, String>,
 }
 
-/// Loads every point first (so a bad value stops the sweep before anything runs), then runs
-/// them `jobs` at a time.
-pub fn run(
+/// Every point of the grid, loaded and checked: a key swept twice (under two spellings) or a
+/// bad value stops the sweep before anything runs or any folder is made.
+pub fn load_points(
     scenario_path: &Path,
     base_overrides: &[String],
     params: &[Param],
     out: &Path,
-    jobs: usize,
-    quiet: bool,
-) -> Result<Vec<PointResult>, ScenarioError> {
+) -> Result<(Vec<Point>, Vec<LoadedScenario>), ScenarioError> {
+    let file = scenario_path.display().to_string();
+    let base = scenario::load(scenario_path, base_overrides)?;
+    let mut doc: toml::Table = std::fs::read_to_string(scenario_path)
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_default();
+    for o in base_overrides {
+        let _ = scenario::overrides::apply(&mut doc, o);
+    }
+    drop(base);
+    check_distinct_keys(params, |k| scenario::overrides::canonical_path(&doc, k))
+        .map_err(|e| ScenarioError::new(&file, "", e))?;
     let points = grid(params, out);
     let mut loaded: Vec<LoadedScenario> = Vec::new();
     for p in &points {
@@ -136,6 +170,16 @@ pub fn run(
         o.extend(p.assignments.iter().map(|(k, v)| format!("{k}={v}")));
         loaded.push(scenario::load(scenario_path, &o)?);
     }
+    Ok((points, loaded))
+}
+
+/// Runs the points of [`load_points`] `jobs` at a time.
+pub fn run(
+    points: &[Point],
+    loaded: &[LoadedScenario],
+    jobs: usize,
+    quiet: bool,
+) -> Vec<PointResult> {
     let jobs = jobs.max(1).min(points.len().max(1));
     let threads_per_run = (std::thread::available_parallelism()
         .map(|n| n.get())
@@ -179,7 +223,7 @@ pub fn run(
         }
     });
     let results = results.into_inner().unwrap_or_default();
-    Ok(results.into_iter().flatten().collect())
+    results.into_iter().flatten().collect()
 }
 
 /// Writes `sweep.csv` and the overlay chart `sweep.png`.
@@ -190,7 +234,7 @@ pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> s
         csv.push(',');
     }
     csv.push_str(
-        "elastic_modulus_pa,yield_strength_pa,peak_stress_pa,balls,wall_seconds,completed,folder\n",
+        "elastic_modulus_pa,yield_strength_pa,peak_stress_pa,balls,wall_seconds,completed,failure,folder\n",
     );
     let mut chart = LineChart::new(
         "Parameter study: stress-strain curves",
@@ -209,21 +253,27 @@ pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> s
                 .map(|x| format!("{x:?}"))
                 .unwrap_or_default()
         };
+        let count = |s: &Value, k: &str| s.get(k).map(|v| v.to_string()).unwrap_or_default();
         match &r.outcome {
             Ok(s) => csv.push_str(&format!(
-                "{},{},{},{},{},{},",
+                "{},{},{},{},{},true,,",
                 num(s, "elastic_modulus_pa"),
                 num(s, "yield_strength_pa"),
                 num(s, "peak_stress_pa"),
-                num(s, "balls"),
+                count(s, "balls"),
                 num(s, "wall_seconds"),
-                true
             )),
-            Err(_) => csv.push_str(",,,,,false,"),
+            Err(e) => csv.push_str(&format!(",,,,,false,{},", csv_field(e))),
         }
         csv.push_str(&csv_field(&r.point.dir.display().to_string()));
         csv.push('\n');
-        if let Some(curve) = read_curve(&r.point.dir.join("stress_strain.csv")) {
+        // only a completed point's curve: a failed or interrupted one is partial, or stale
+        let curve = r
+            .outcome
+            .as_ref()
+            .ok()
+            .and_then(|_| read_curve(&r.point.dir.join("stress_strain.csv")));
+        if let Some(curve) = curve {
             let label: Vec<String> = r
                 .point
                 .assignments
@@ -274,6 +324,21 @@ mod tests {
         assert_eq!(g.len(), 6);
         assert_eq!(g[1].assignments[1], ("seed".to_string(), "2".to_string()));
         assert!(g[5].dir.ends_with("point_05_rsc=0.1_seed=3"));
+        let names = vec![parse_param("stage.3.name=a/b,../../esc").unwrap()];
+        let g = grid(&names, Path::new("o"));
+        assert!(g[0].dir.ends_with("point_00_name=a_b"), "{:?}", g[0].dir);
+        assert_eq!(g[1].dir, Path::new("o/point_01_name=.._.._esc"));
+        let twice = vec![
+            parse_param("stage.bond.x=1").unwrap(),
+            parse_param("stage.1.x=2").unwrap(),
+        ];
+        let canonical = |k: &str| k.replace("stage.bond", "stage.1");
+        let e = check_distinct_keys(&twice, canonical).unwrap_err();
+        assert!(
+            e.contains("`stage.1.x` is given twice (as `stage.bond.x`)"),
+            "{e}"
+        );
+        assert!(check_distinct_keys(&twice, |k: &str| k.to_string()).is_ok());
         assert!(parse_param("novalues").is_err());
         assert!(parse_param("k=1,,2").is_err());
         let v = parse_param("a.b=[0,0,-1],[0, 0, -2]").unwrap();

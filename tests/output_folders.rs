@@ -131,6 +131,29 @@ fn a_sweep_key_given_twice_is_refused() {
         "{}",
         stderr(&o)
     );
+    // a stage by name and by index is one key, and nothing is made before the check
+    let fresh = dir.join("fresh");
+    let o = bin()
+        .arg("sweep")
+        .arg(scenario())
+        .args([
+            "--param",
+            "stage.load.until.overlap_above=0.2,0.25",
+            "--param",
+            "stage.0.until.overlap_above=0.3",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&fresh)
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--param `stage.0.until.overlap_above` is given twice (as `stage.load.until.overlap_above`)"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!fresh.exists(), "no folder for a sweep refused");
 }
 
 /// The summary written at a stage's end, with stages still to run, says the run has not
@@ -252,6 +275,16 @@ fn an_interrupted_sweep_writes_its_table_and_checkpoints() {
     );
     let csv = std::fs::read_to_string(dir.join("sweep.csv")).expect("sweep.csv");
     assert_eq!(csv.lines().count(), 3, "a header and both points: {csv}");
+    assert!(
+        csv.lines()
+            .next()
+            .is_some_and(|h| h.contains(",completed,failure,folder")),
+        "{csv}"
+    );
+    assert!(
+        csv.contains("interrupted"),
+        "the points' rows say what became of them: {csv}"
+    );
     let checkpoints = std::fs::read_dir(&dir)
         .expect("the folder")
         .filter(|e| {

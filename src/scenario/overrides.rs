@@ -27,6 +27,38 @@ pub fn apply(root: &mut toml::Table, assignment: &str) -> Result<(), (String, St
     result
 }
 
+/// The key `path` names in `root`, with each element of a named array given by its index
+/// (`stage.bond.x` is `stage.1.x` when `bond` is the second stage), so that two spellings
+/// of one key compare equal. Segments below what `root` holds stay as written.
+pub fn canonical_path(root: &toml::Table, path: &str) -> String {
+    let segments: Vec<&str> = path.trim().split('.').collect();
+    let mut current: Option<&toml::Value> = None;
+    let mut out = Vec::with_capacity(segments.len());
+    for (depth, seg) in segments.iter().enumerate() {
+        let next = match (depth, current) {
+            (0, _) => root.get(*seg),
+            (_, Some(toml::Value::Table(t))) => t.get(*seg),
+            (_, Some(toml::Value::Array(items))) => {
+                let index = seg.parse::<usize>().ok().or_else(|| {
+                    items
+                        .iter()
+                        .position(|it| it.get("name").and_then(|n| n.as_str()) == Some(*seg))
+                });
+                if let Some(i) = index {
+                    out.push(i.to_string());
+                    current = items.get(i);
+                    continue;
+                }
+                None
+            }
+            _ => None,
+        };
+        out.push(seg.to_string());
+        current = next;
+    }
+    out.join(".")
+}
+
 /// Sets `segments[depth..]` below `node`.
 fn set(
     node: &mut toml::Value,
@@ -90,6 +122,20 @@ fn parse_value(raw: &str) -> toml::Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stage named or numbered is one key; names of nothing stay as written.
+    #[test]
+    fn a_named_element_and_its_index_are_one_key() {
+        let t: toml::Table = "seed = 1\n[[stage]]\nname = \"pack\"\n[[stage]]\nname = \"bond\"\n"
+            .parse()
+            .unwrap();
+        assert_eq!(canonical_path(&t, "stage.bond.x.y"), "stage.1.x.y");
+        assert_eq!(canonical_path(&t, "stage.1.x.y"), "stage.1.x.y");
+        assert_eq!(canonical_path(&t, "stage.pack"), "stage.0");
+        assert_eq!(canonical_path(&t, "stage.load.x"), "stage.load.x");
+        assert_eq!(canonical_path(&t, "seed"), "seed");
+        assert_eq!(canonical_path(&t, "motion.safety"), "motion.safety");
+    }
 
     #[test]
     fn sets_nested_and_array_elements() {
