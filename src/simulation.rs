@@ -147,7 +147,9 @@ impl Simulation {
         }
     }
 
-    /// Adds a plugin (once: a second add of the same plugin name is ignored).
+    /// Adds a plugin (once: a second add of the same plugin name is ignored, its settings
+    /// too, so that a plugin set can add what it needs without doubling systems; change a
+    /// plugin's settings through the resource it inserts, e.g. `EnergyWatch::tolerance`).
     pub fn add_plugin(&mut self, plugin: impl Plugin) -> &mut Self {
         if !self.plugins.contains(&plugin.name()) {
             self.plugins.push(plugin.name());
@@ -201,7 +203,8 @@ impl Simulation {
     }
 
     /// Spawns balls in the given order: the i-th gets [`BallId`] = previous count + i and
-    /// the next table row. Spawn in spatial order for speed.
+    /// the next table row. Spawn in spatial order for speed. Balls are never despawned
+    /// (contacts refer to table rows): a step after a despawn stops with a diagnosis.
     pub fn spawn_balls(&mut self, balls: impl IntoIterator<Item = BallSpec>) {
         let first = self.ball_count() as u32;
         let bundles: Vec<_> = balls
@@ -212,8 +215,20 @@ impl Simulation {
         self.world.spawn_batch(bundles);
     }
 
-    /// Spawns one wall and returns its id.
-    pub fn spawn_wall(&mut self, wall: WallSpec) -> WallId {
+    /// Spawns one wall and returns its id. Its normal is made a unit vector (the force law
+    /// takes the distance along it); a normal with no direction is a programming error and
+    /// panics.
+    pub fn spawn_wall(&mut self, mut wall: WallSpec) -> WallId {
+        let n = wall.plane.normal;
+        // a unit normal (to rounding) keeps its bits; a scenario's are normalised when built
+        if (n.length_squared() - 1.0).abs() > 1e-12 {
+            wall.plane.normal = n.try_normalize().unwrap_or_else(|| {
+                panic!(
+                    "wall `{}` has normal {n}, which has no direction",
+                    wall.name
+                )
+            });
+        }
         let id = WallId(self.next_wall_id);
         self.next_wall_id += 1;
         self.world.spawn((
@@ -264,6 +279,18 @@ impl Simulation {
 
     /// Runs one step; a failure reported by a system (instability, bad time step) stops it.
     pub fn step(&mut self) -> Result<(), Diagnosis> {
+        // contacts hold ball rows, which a despawn reorders: refuse before they are used
+        if self.world.removed::<Ball>().next().is_some() {
+            let step = self.world.resource::<SimClock>().step;
+            self.world.resource_mut::<Health>().fail(
+                step,
+                "a ball was despawned: contacts refer to balls by table row, and a despawn moves another ball into its row".into(),
+                "keep every ball: to take one out of play, make it `BallMotion::Prescribed` with zero velocity far from the others".into(),
+            );
+            if let Some(d) = self.world.resource::<Health>().failure.clone() {
+                return Err(d);
+            }
+        }
         let (schedule, world) = (&mut self.schedule, &mut self.world);
         crate::parallel::with_workers_awake(|| schedule.run(world));
         match self.world.resource::<Health>().failure.clone() {
@@ -322,8 +349,14 @@ pub type BallBundle = (
     (Radius, Mass, MomentOfInertia, BallMotion, ReferencePosition),
 );
 
-/// The components of one ball.
+/// The components of one ball. A radius that is not a positive number is a programming
+/// error (scenarios check theirs) and panics: a negative one would touch nothing, silently.
 pub fn ball_bundle(id: u32, b: BallSpec) -> BallBundle {
+    assert!(
+        b.radius > 0.0 && b.radius.is_finite(),
+        "ball {id} has radius {}: a radius must be a positive number",
+        b.radius
+    );
     let mass = b.density * 4.0 / 3.0 * std::f64::consts::PI * b.radius.powi(3);
     (
         (Ball, BallId(id), Position(b.position), Velocity(b.velocity)),

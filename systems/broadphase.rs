@@ -384,7 +384,9 @@ fn unlisted_pair_may_touch<I: Iterator<Item = (u32, WallPlane, f64)>>(
     false
 }
 
-/// Asks for a rebuild at the next step (after walls are removed or models change).
+/// Asks for a rebuild at the next step: after walls are removed, models change, or a
+/// system outside the integrator grows a radius (the displacement check watches positions
+/// only, so a grown ball could touch one that is not listed).
 pub fn request_rebuild(world: &mut World) {
     if let Some(mut list) = world.get_resource_mut::<NeighborList>() {
         list.rebuild_requested = true;

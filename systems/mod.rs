@@ -95,7 +95,9 @@ pub fn schedule_features(sim: &mut Simulation) {
 }
 
 /// The standard set for a scene: broadphase, contacts, integration, statistics, and
-/// rotation only if the scene can rotate.
+/// rotation only if the scene can rotate. It sets [`ModelFeatures`] from `models` (shear
+/// where a model has friction or bonds) and `rotation`; a scene whose first stage differs
+/// (the scenario builder) inserts its own after adding it.
 pub struct DemPlugins {
     /// Contact models to start with.
     pub models: ContactModels,
@@ -109,6 +111,11 @@ pub struct DemPlugins {
 
 impl Plugin for DemPlugins {
     fn build(&self, sim: &mut Simulation) {
+        // without it the kernel computes no friction and no moments, whatever the models say
+        sim.world.insert_resource(ModelFeatures {
+            shear: self.models.needs_shear(),
+            rotation: self.rotation,
+        });
         sim.add_plugin(broadphase::BroadPhasePlugin { skin: self.skin });
         sim.add_plugin(ContactForcePlugin {
             models: self.models,

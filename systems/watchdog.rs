@@ -6,7 +6,8 @@
 //! oscillates by up to ~(omega dt)^2, so the test is against the largest energy seen since the
 //! work input stopped: more than `1 + tolerance` times it is an instability (which grows
 //! exponentially and passes any such bound within a few measurements). The run then stops,
-//! naming the ball with the most kinetic energy and suggesting a smaller time step.
+//! naming the ball with the most kinetic energy and suggesting a smaller time step. A plugin
+//! that does work the watchdog cannot see says so with [`ExternalWork`].
 
 use bevy_ecs::prelude::*;
 
@@ -27,7 +28,17 @@ pub struct EnergyWatch {
     pub tolerance: f64,
 }
 
-/// Adds the energy watchdog (after the measurements of the `Statistics` set).
+/// Work done on the balls by a user's system that the watchdog cannot see (a force added
+/// to `Force`, a velocity set on a free ball, a ball spawned into an overlap): while it is
+/// `true`, energy may grow and the watchdog does not stop the run. Insert it from the
+/// plugin that does the work; the built-in inputs (gravity, moving walls, driven balls,
+/// growing radii) are seen without it.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExternalWork(pub bool);
+
+/// Adds the energy watchdog (after the measurements of the `Statistics` set). `DemPlugins`
+/// adds it with tolerance 1; a second `WatchdogPlugin` is ignored, as any plugin added twice,
+/// so change the tolerance through [`EnergyWatch`] (`f64::INFINITY` turns the check off).
 pub struct WatchdogPlugin {
     /// Relative energy growth between measurements that counts as unstable.
     pub tolerance: f64,
@@ -39,6 +50,7 @@ impl Plugin for WatchdogPlugin {
             last_total: None,
             tolerance: self.tolerance,
         });
+        sim.world.init_resource::<ExternalWork>();
         sim.add_systems(
             StepSystems::Statistics,
             watch_energy.after(super::statistics::measure_system),
@@ -51,7 +63,9 @@ impl Plugin for WatchdogPlugin {
 
 /// Whether anything does work on the balls now.
 pub fn work_input(world: &mut World) -> bool {
-    if world.resource::<Gravity>().0 != glam::DVec3::ZERO {
+    if world.resource::<Gravity>().0 != glam::DVec3::ZERO
+        || world.get_resource::<ExternalWork>().is_some_and(|w| w.0)
+    {
         return true;
     }
     if world

@@ -564,3 +564,140 @@ fn the_pair_bound_check_keeps_the_bits_at_a_fixed_step_with_fewer_rebuilds() {
         "fewer rebuilds in the packing: {pair_bound_rebuilds:?} against {half_skin_rebuilds:?}"
     );
 }
+
+/// The plugin set, given models with friction and `rotation`, computes both without being
+/// told twice: a ball sliding on a rough floor starts to roll and ends at 5/7 of its speed
+/// (the spin-up of a solid sphere). Before, `ModelFeatures` stayed at its default, and the
+/// ball slid on at its first speed.
+#[test]
+fn dem_plugins_compute_the_friction_and_rotation_their_models_ask_for() {
+    let r = 1.0e-3;
+    let m = 2500.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    let kn = 1.0e4;
+    let mut sim = Simulation::new();
+    let dt = 0.02 * (m / kn).sqrt();
+    sim.world.insert_resource(TimeStep {
+        dt,
+        rule: TimeStepRule::Fixed(dt),
+        critical: f64::INFINITY,
+    });
+    sim.world
+        .insert_resource(Gravity(DVec3::new(0.0, 0.0, -9.81)));
+    sim.add_plugin(DemPlugins {
+        models: linear(StiffnessRule::Direct { kn, ks: kn }, 0.5),
+        skin: 1e-4,
+        rotation: true,
+        measure_every: 10,
+    });
+    sim.spawn_wall(floor());
+    let delta = m * 9.81 / kn;
+    let mut b = ball(DVec3::new(0.0, 0.0, r - delta), r);
+    b.velocity = DVec3::new(0.1, 0.0, 0.0);
+    sim.spawn_balls([b]);
+    // sliding lasts 2 v0 / (7 mu g) = 0.058 s
+    let steps = (0.15 / dt) as u64;
+    sim.step_n(steps).expect("a rolling ball is stable");
+    let mut q = sim.world.query::<(&Velocity, &AngularVelocity)>();
+    let (v, w) = q.single(&sim.world).expect("one ball");
+    assert!(
+        (v.0.x - 0.1 * 5.0 / 7.0).abs() < 0.002 * 0.1,
+        "rolling speed {} m/s, theory {}",
+        v.0.x,
+        0.1 * 5.0 / 7.0
+    );
+    assert!(
+        (w.0.y * r - v.0.x).abs() < 0.01 * v.0.x,
+        "rolls without slipping: spin {} rad/s",
+        w.0.y
+    );
+}
+
+/// A despawned ball would move another into its table row, under the contacts that name
+/// the row: the next step stops with a diagnosis instead.
+#[test]
+fn a_despawned_ball_stops_the_next_step_with_a_diagnosis() {
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
+        false,
+        TimeStepRule::Fixed(1e-6),
+    );
+    sim.spawn_balls([
+        ball(DVec3::new(0.0, 0.0, 0.0), 1e-3),
+        ball(DVec3::new(1.9e-3, 0.0, 0.0), 1e-3),
+        ball(DVec3::new(3.8e-3, 0.0, 0.0), 1e-3),
+    ]);
+    sim.step().expect("three balls in a row");
+    let middle = {
+        let mut q = sim.world.query::<(Entity, &BallId)>();
+        q.iter(&sim.world)
+            .find(|(_, id)| id.0 == 1)
+            .map(|(e, _)| e)
+            .expect("ball 1")
+    };
+    sim.world.despawn(middle);
+    let d = sim.step().expect_err("the step is refused");
+    assert!(d.message.contains("a ball was despawned"), "{d}");
+}
+
+/// Work done by a user's system is invisible to the energy watchdog, which stops the run,
+/// unless the system says so with `ExternalWork`.
+#[test]
+fn external_work_keeps_the_watchdog_from_stopping_a_pushed_ball() {
+    fn push(mut balls: Query<&mut Force, With<Ball>>) {
+        for mut f in &mut balls {
+            f.0.x += 1e-4;
+        }
+    }
+    struct Push;
+    impl Plugin for Push {
+        fn build(&self, sim: &mut Simulation) {
+            sim.add_systems(StepSystems::Loading, push);
+        }
+        fn name(&self) -> &'static str {
+            "push"
+        }
+    }
+    let run = |declared: bool| {
+        let mut sim = sim_with(
+            linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
+            false,
+            TimeStepRule::Fixed(1e-5),
+        );
+        sim.add_plugin(Push);
+        if declared {
+            sim.world
+                .insert_resource(csbdem::systems::watchdog::ExternalWork(true));
+        }
+        sim.spawn_balls([ball(DVec3::ZERO, 1e-3)]);
+        sim.step_n(200)
+    };
+    let d = run(false).expect_err("undeclared work looks like an instability");
+    assert!(d.message.contains("with no work input"), "{d}");
+    run(true).expect("declared work runs");
+}
+
+/// A wall's normal is made a unit vector: a ball rests on a floor given as `2 z` at the
+/// overlap its weight sets, not half inside it.
+#[test]
+fn a_wall_normal_of_any_length_is_a_direction() {
+    let kn = 1.0e3;
+    let r = 1.0e-3;
+    let m = 2500.0 * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn, ks: kn }, 0.0),
+        false,
+        TimeStepRule::Fixed(0.02 * (m / kn).sqrt()),
+    );
+    sim.world
+        .insert_resource(Gravity(DVec3::new(0.0, 0.0, -9.81)));
+    sim.world.insert_resource(LocalDamping(0.7));
+    let mut wall = floor();
+    wall.plane.normal = 2.0 * DVec3::Z;
+    sim.spawn_wall(wall);
+    sim.spawn_balls([ball(DVec3::new(0.0, 0.0, r), r)]);
+    sim.step_n(20_000).expect("settles");
+    let mut q = sim.world.query::<&Position>();
+    let z = q.single(&sim.world).expect("one ball").0.z;
+    let rest = r - m * 9.81 / kn;
+    assert!((z - rest).abs() < 1e-3 * r, "rests at {z}, expected {rest}");
+}

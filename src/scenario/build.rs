@@ -120,7 +120,10 @@ pub fn rotation_anywhere(s: &Scenario) -> bool {
     any
 }
 
-/// Builds the simulation of a scenario: resources, plugins and the initial bodies.
+/// Builds the simulation of a scenario: resources, plugins and the bodies written in it
+/// (`bodies.balls`, `bodies.walls`). It reads no file: a scenario that names a `bodies.sample`
+/// or `bodies.xyzr` file needs [`simulation_for`], which resolves them against the
+/// scenario's folder (here they would be left out).
 pub fn simulation(s: &Scenario) -> Simulation {
     let mut sim = Simulation::new();
     sim.world
@@ -145,8 +148,6 @@ pub fn simulation(s: &Scenario) -> Simulation {
     sim.world.insert_resource(s.motion.body_force());
     sim.world
         .insert_resource(LocalDamping(s.motion.local_damping));
-    sim.world
-        .insert_resource(features(&models, s.motion.rotation));
     let mean_radius = if s.bodies.balls.is_empty() {
         1.0
     } else {
@@ -158,6 +159,9 @@ pub fn simulation(s: &Scenario) -> Simulation {
         rotation: rotation_anywhere(s),
         measure_every: s.motion.measure_every,
     });
+    // the first stage's features, where DemPlugins set those of the whole scene
+    sim.world
+        .insert_resource(features(&models, s.motion.rotation));
     sim.world.resource_mut::<NeighborSettings>().check = s.motion.neighbour_check;
     sim.add_plugin(RecorderPlugin);
     sim.add_plugin(crate::systems::microstructure::MicrostructurePlugin);
@@ -306,8 +310,13 @@ pub fn apply_stage_start(
     s: &Scenario,
     index: usize,
 ) -> Result<(), (String, String)> {
-    let st = &s.stages[index];
     let k = format!("stage[{index}]");
+    let Some(st) = s.stages.get(index) else {
+        return Err((
+            k,
+            format!("no such stage: the scenario has {}", s.stages.len()),
+        ));
+    };
     // the servo drives a wall only in stages that ask for it
     crate::systems::servo::stop_servo(&mut sim.world);
     for (i, a) in st.ball_velocity.iter().enumerate() {

@@ -22,7 +22,8 @@ use model::ContactModels;
 use stiffness::PairSize;
 
 /// Re-derives every contact's stiffness from the current models (after a stage switched
-/// a group's model): the table keeps its rows, bonds and history.
+/// a group's model, or a system inserted new `ContactModels` or changed radii: stiffnesses
+/// are set when a contact is made): the table keeps its rows, bonds and history.
 pub fn refresh_stiffness(world: &mut World) {
     let models = *world.resource::<ContactModels>();
     let mut balls = world.query_filtered::<&Radius, With<Ball>>();
