@@ -500,6 +500,9 @@ impl Problem {
     /// not depend on it), in input order.
     pub fn evaluate_all(&self, sample: &SampleState, points: &[Params], jobs: usize) -> Vec<Timed> {
         crate::parallel::run_jobs(points.len(), jobs, &[], |i| {
+            if crate::runner::interrupt_requested() {
+                return (Err(format!("not run: {}", split_run::INTERRUPTED)), 0.0);
+            }
             let t0 = Instant::now();
             let r = self.evaluate(sample, &points[i]);
             (r, t0.elapsed().as_secs_f64())
@@ -717,8 +720,15 @@ fn relative_errors(
                 TargetKind::YieldStrength => {
                     m.yield_strength_pa / t.yield_strength_pa.unwrap_or(1.0) - 1.0
                 }
+                // relative to the target like the others; a flat plateau's (0) against E*
                 TargetKind::PlateauSlope => {
-                    (m.plateau_slope_pa - t.plateau_slope_pa.unwrap_or(0.0)) / slope_scale
+                    let target = t.plateau_slope_pa.unwrap_or(0.0);
+                    let scale = if target != 0.0 {
+                        target.abs()
+                    } else {
+                        slope_scale
+                    };
+                    (m.plateau_slope_pa - target) / scale
                 }
             };
             (*k, e)
@@ -856,12 +866,19 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
     {
         return Err(bad_input(err("--scale-first must be a positive number")));
     }
+    // an error of the small scenario is one of the scale it was given
+    let at_scale = |e: CalibrateError| match first_scale {
+        Some(s) => bad_input(err(format!(
+            "at the small-sample scale {s} (--scale-first): {e}"
+        ))),
+        None => bad_input(e),
+    };
     let small = match first_scale {
-        Some(s) => Problem::new(path, &settings.overrides, Some(s)).map_err(bad_input)?,
+        Some(s) => Problem::new(path, &settings.overrides, Some(s)).map_err(at_scale)?,
         None => plain.clone(),
     };
     let start = settings.start.unwrap_or(small.start);
-    small.scenario(&start).map_err(bad_input)?; // the start values are valid
+    small.scenario(&start).map_err(at_scale)?; // the start values are valid
     // eps_y = eps x factor must stay below 1
     let eps_max = {
         let s = small.scenario(&start).map_err(bad_input)?.scenario;
@@ -874,9 +891,11 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
             .unwrap_or(1.0);
         0.99 / factor
     };
+    // the residual scale of the slope: E* (or 10 sigma_y*), else the slope itself
     let slope_scale = targets
         .elastic_modulus_pa
         .or(targets.yield_strength_pa.map(|y| 10.0 * y))
+        .or(targets.plateau_slope_pa.filter(|s| *s != 0.0))
         .unwrap_or(1.0)
         .abs();
     let say = |m: String| {
@@ -982,6 +1001,13 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
         {
             break true;
         }
+        if crate::runner::interrupt_requested() {
+            say(format!(
+                "calibrate: {}; keeping the evaluations so far",
+                split_run::INTERRUPTED
+            ));
+            break false;
+        }
         let ce = &evals[first];
         let Ok(cm) = &ce.outcome else {
             // a failed centre: back toward the best centre, else stop
@@ -1061,7 +1087,11 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
         return Err(err("every evaluation failed"));
     }
     let mut confirmation = None;
-    if settings.confirm && first_scale.is_some() && first_scale != scenario_scale {
+    if settings.confirm
+        && first_scale.is_some()
+        && first_scale != scenario_scale
+        && !crate::runner::interrupt_requested()
+    {
         say(format!(
             "calibrate: confirmation at the scenario's scale {}",
             scenario_scale.map(|s| s.to_string()).unwrap_or_default()

@@ -28,8 +28,8 @@ pub struct BatchArgs {
     /// Output folder (default: `out/<scenario name>_sweep`, `_calibration` or `_speed_error`).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Runs at once (default: the number of cores).
-    #[arg(long)]
+    /// Runs at once, at least 1 (default: the number of cores).
+    #[arg(long, value_parser = at_least_one)]
     pub jobs: Option<usize>,
     /// No progress lines.
     #[arg(long)]
@@ -139,8 +139,9 @@ pub enum Command {
         /// Largest relative error accepted on each target.
         #[arg(long, default_value_t = 0.005)]
         tolerance: f64,
-        /// Pack scale of the small-sample phase (default: 3.0 if the scenario's is finer).
-        #[arg(long)]
+        /// Pack scale of the small-sample phase, above 0 (default: 3.0 if the scenario's is
+        /// finer).
+        #[arg(long, value_parser = positive_number)]
         scale_first: Option<f64>,
         /// Skip the confirmation run at the scenario's own scale.
         #[arg(long)]
@@ -205,21 +206,21 @@ pub enum StudyCommand {
     SpeedError {
         /// The uniaxial scenario (TOML): a pack stage, a CSB bond stage, a loading stage.
         scenario: PathBuf,
-        /// Ball scale of the speed, safety, damping and density runs.
-        #[arg(long, default_value_t = 3.0)]
+        /// Ball scale of the speed, safety, damping and density runs, above 0.
+        #[arg(long, default_value_t = 3.0, value_parser = positive_number)]
         scale: f64,
         /// Platen speeds, m/s (the slowest of these and the scenario's own is the reference's).
-        #[arg(long, value_delimiter = ',', default_values_t = [0.125, 0.25, 0.5, 1.0, 2.0, 4.0])]
+        #[arg(long, value_delimiter = ',', default_value = "0.125,0.25,0.5,1,2,4")]
         platen_speeds: Vec<f64>,
         /// Time-step safety factors (the smallest of these and the scenario's own is the
         /// reference's).
-        #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.65, 0.8, 0.95])]
+        #[arg(long, value_delimiter = ',', default_value = "0.3,0.5,0.65,0.8,0.95")]
         safeties: Vec<f64>,
         /// Local damping coefficients.
-        #[arg(long, value_delimiter = ',', default_values_t = [0.3, 0.5, 0.7, 0.9])]
+        #[arg(long, value_delimiter = ',', default_value = "0.3,0.5,0.7,0.9")]
         local_dampings: Vec<f64>,
         /// Density scaling factors (1 is off).
-        #[arg(long, value_delimiter = ',', default_values_t = [1.0, 4.0, 16.0])]
+        #[arg(long, value_delimiter = ',', default_value = "1,4,16")]
         density_scalings: Vec<f64>,
         /// Ball scales of the resolution runs, each with its own packing (`none`: skip).
         #[arg(long, default_value = "3.0,2.0,1.5")]
@@ -233,6 +234,24 @@ pub enum StudyCommand {
         #[command(flatten)]
         batch: BatchArgs,
     },
+}
+
+/// A count of at least 1 (`--jobs`).
+fn at_least_one(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        Ok(n) => Err(format!("{n} is outside the allowed range [1, inf)")),
+        Err(_) => Err(format!("`{text}` is not a whole number")),
+    }
+}
+
+/// A number above 0 (and finite), for options whose range clap cannot state for `f64`.
+fn positive_number(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is outside the allowed range (0, inf)")),
+        Err(_) => Err(format!("`{text}` is not a number")),
+    }
 }
 
 /// Parses the arguments and runs; errors go to stderr with a non-zero exit. A reader that
@@ -422,6 +441,38 @@ pub const INTERRUPTED_EXIT: u8 = 130;
 
 /// Ctrl-C and SIGTERM ask the run to stop after its step ([`runner::request_interrupt`]);
 /// a second one stops the process at once, without a checkpoint.
+/// Makes a batch command's output folder before its runs, so that a folder that cannot be
+/// made (a file in its path) is found before the work, not after it. Returns whether the
+/// folder is new.
+fn batch_folder(out: &std::path::Path) -> Result<bool, ExitCode> {
+    let new = !out.exists();
+    std::fs::create_dir_all(out).map_err(|e| {
+        eprintln!(
+            "error: cannot create the output folder {}: {e}",
+            out.display()
+        );
+        ExitCode::from(2)
+    })?;
+    Ok(new)
+}
+
+/// The exit status of a batch command that stopped with an error: 2 for bad input (and a
+/// folder [`batch_folder`] made, `new`, is removed if it is still empty), 130 if Ctrl-C or
+/// SIGTERM stopped it, else 1.
+fn batch_failed(out: &std::path::Path, new: bool, bad_input: bool) -> ExitCode {
+    if bad_input {
+        if new {
+            // only an empty folder goes: `remove_dir` refuses any other
+            let _ = std::fs::remove_dir(out);
+        }
+        ExitCode::from(2)
+    } else if runner::interrupt_requested() {
+        ExitCode::from(INTERRUPTED_EXIT)
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
 fn install_interrupt_handler() {
     let result = ctrlc::set_handler(|| {
         if runner::request_interrupt() {
@@ -966,15 +1017,18 @@ fn study_command(study: StudyCommand) -> ExitCode {
         overrides: batch.set,
         quiet: batch.quiet,
     };
+    let new = match batch_folder(&out) {
+        Ok(new) => new,
+        Err(code) => return code,
+    };
+    // Ctrl-C or SIGTERM: the running runs stop after their step, the rest do not start,
+    // and the finished ones are written and reported
+    install_interrupt_handler();
     let study = match se::run(&scenario_path, &settings) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
-            return if e.bad_input {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            };
+            return batch_failed(&out, new, e.bad_input);
         }
     };
     if let Err(e) = se::write_outputs(&study, &out) {
@@ -990,7 +1044,13 @@ fn study_command(study: StudyCommand) -> ExitCode {
         out.join("speed_error.csv").display(),
         out.join("speed_error.png").display()
     );
-    if study.runs.iter().any(|r| r.failure.is_some()) {
+    if runner::interrupt_requested() {
+        eprintln!(
+            "interrupted: speed_error.csv in {} has the runs finished before it",
+            out.display()
+        );
+        ExitCode::from(INTERRUPTED_EXIT)
+    } else if study.runs.iter().any(|r| r.failure.is_some()) {
         ExitCode::FAILURE
     } else {
         ExitCode::SUCCESS
@@ -1022,6 +1082,13 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
     let mut targets = cal::Targets::default();
     for t in &a.targets {
         match cal::parse_target(t) {
+            // a second value would silently replace the first
+            Ok((k, _)) if targets.get(k).is_some() => {
+                return usage(format!(
+                    "--target `{}` is given twice: give each target once",
+                    k.key()
+                ));
+            }
             Ok((k, v)) => targets.set(k, v),
             Err(e) => return usage(e),
         }
@@ -1051,15 +1118,18 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
         start: None,
         verbose: !a.batch.quiet,
     };
+    let new = match batch_folder(&out) {
+        Ok(new) => new,
+        Err(code) => return code,
+    };
+    // Ctrl-C or SIGTERM: the running evaluations stop after their step, and the ones
+    // finished are written, the best of them as calibrated.toml
+    install_interrupt_handler();
     let result = match cal::calibrate(scenario_path, &settings) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");
-            return if e.bad_input {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            };
+            return batch_failed(&out, new, e.bad_input);
         }
     };
     if let Err(e) = cal::write_outputs(&result, &out) {
@@ -1072,7 +1142,13 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
         out.join("calibration.csv").display(),
         out.join("calibrated.toml").display()
     );
-    if result.converged {
+    if runner::interrupt_requested() {
+        eprintln!(
+            "interrupted: calibration.csv in {} has the evaluations finished before it",
+            out.display()
+        );
+        ExitCode::from(INTERRUPTED_EXIT)
+    } else if result.converged {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE

@@ -33,6 +33,7 @@ use crate::scenario::{self, LoadedScenario, Scenario};
 use crate::split_run;
 use crate::systems::output::atomic;
 use crate::systems::output::plot::{Guide, GuideKind, LineChart, Marker, Series, SeriesStyle};
+use crate::systems::output::recorders::csv_field;
 
 /// Why a study could not run.
 #[derive(Clone, Debug, PartialEq)]
@@ -200,8 +201,9 @@ pub struct StudyRun {
     /// reference: no run is at most as costly and at most as wrong, and better in one.
     pub pareto: bool,
     /// On the front when a run must be better by more than the noise (the repeat run's
-    /// error) to dominate another; the numerical runs only.
-    pub pareto_within_noise: bool,
+    /// error) to dominate another; the numerical runs only, and `None` where there is no
+    /// noise figure (`--no-reference-check`, or a scale's own reference).
+    pub pareto_within_noise: Option<bool>,
 }
 
 impl StudyRun {
@@ -491,8 +493,8 @@ pub fn mark_pareto(runs: &mut [StudyRun], noise: Option<f64>) {
     for i in 0..runs.len() {
         runs[i].pareto = front(i, 0.0);
         runs[i].pareto_within_noise = match noise {
-            Some(n) if points[i].0 == 0 => front(i, n),
-            _ => false,
+            Some(n) if points[i].0 == 0 => Some(front(i, n)),
+            _ => None,
         };
     }
 }
@@ -559,6 +561,9 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
     order.sort_by(|&a, &b| cost(&plans[b]).total_cmp(&cost(&plans[a])));
     let outcomes = crate::parallel::run_jobs(plans.len(), st.jobs, &order, |i| {
         let p = &plans[i];
+        if crate::runner::interrupt_requested() {
+            return (Err(format!("not run: {}", split_run::INTERRUPTED)), None);
+        }
         if !st.quiet {
             eprintln!("study: run {i} {}", describe(p.axis, &p.knobs));
         }
@@ -596,7 +601,7 @@ pub fn run(path: &Path, st: &StudySettings) -> Result<Study, StudyError> {
                 reference: p.reference,
                 errors: None,
                 pareto: false,
-                pareto_within_noise: false,
+                pareto_within_noise: None,
             };
             match result {
                 Ok(t) => {
@@ -707,8 +712,10 @@ pub fn csv(study: &Study) -> String {
             opt(r.error()),
             r.reference,
             r.pareto,
-            r.pareto_within_noise,
-            r.failure.as_deref().unwrap_or("").replace([',', '\n'], ";")
+            r.pareto_within_noise
+                .map(|p| p.to_string())
+                .unwrap_or_default(),
+            csv_field(r.failure.as_deref().unwrap_or(""))
         ));
     }
     s
@@ -831,7 +838,11 @@ pub fn report(study: &Study) -> String {
             pct(1),
             pct(2),
             if r.pareto { "yes" } else { "no" },
-            if r.pareto_within_noise { "yes" } else { "no" },
+            match r.pareto_within_noise {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "-",
+            },
             r.failure
                 .as_ref()
                 .map(|f| format!(" (failed: {f})"))
@@ -877,7 +888,7 @@ mod tests {
             reference,
             errors: Some([e, 0.0, 0.0]),
             pareto: false,
-            pareto_within_noise: false,
+            pareto_within_noise: None,
         }
     }
 
@@ -898,8 +909,9 @@ mod tests {
         assert_eq!(front, vec![true, true, false, true, true, true, false]);
         // within the noise of 0.015: 0.02 is not beaten by 0.01 by more than the noise, but
         // 0.045 is; the other group has no noise figure
-        let noisy: Vec<bool> = runs.iter().map(|r| r.pareto_within_noise).collect();
-        assert_eq!(noisy, vec![true, true, true, true, false, true, false]);
+        let noisy: Vec<Option<bool>> = runs.iter().map(|r| r.pareto_within_noise).collect();
+        let (y, n) = (Some(true), Some(false));
+        assert_eq!(noisy, vec![y, y, y, y, None, y, n]);
     }
 
     #[test]

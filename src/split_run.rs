@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use crate::analysis::curve::CurvePoint;
 use crate::resources::{LocalDamping, SimClock};
-use crate::runner::run_protocol;
+use crate::runner::{RunError, RunPosition, interrupt_requested, run_protocol_from};
 use crate::sample;
 use crate::sample::SampleState;
 use crate::scenario::{LoadedScenario, Scenario, TableKind, build};
@@ -31,10 +31,7 @@ pub fn run_head(loaded: &LoadedScenario, split: usize) -> Result<SampleState, St
     }
     let mut sim = build::simulation_for(loaded).map_err(|e| e.to_string())?;
     let file = loaded.path.display().to_string();
-    let (_, failure) = run_protocol(&mut sim, &s, &file, true, |_, _| Ok(()));
-    if let Some(f) = failure {
-        return Err(f.to_string());
-    }
+    run_interruptible(&mut sim, &s, &file)?;
     Ok(SampleState::from_simulation(&mut sim))
 }
 
@@ -96,10 +93,7 @@ pub fn run_tail(
         st.save_sample = None;
     }
     let file = loaded.path.display().to_string();
-    let (_, failure) = run_protocol(&mut sim, &tail, &file, true, |_, _| Ok(()));
-    if let Some(f) = failure {
-        return Err(f.to_string());
-    }
+    run_interruptible(&mut sim, &tail, &file)?;
     let steps = sim.world.resource::<SimClock>().step - start_step;
     let curve = sim
         .world
@@ -114,6 +108,34 @@ pub fn run_tail(
         wall_seconds: t0.elapsed().as_secs_f64(),
         balls: sim.ball_count(),
     })
+}
+
+/// What a run stopped by Ctrl-C or SIGTERM reports: the batch commands list it as the
+/// run's failure.
+pub const INTERRUPTED: &str = "interrupted (Ctrl-C or SIGTERM)";
+
+/// The stages of `s`, stopped after the step in which Ctrl-C or SIGTERM arrives
+/// ([`crate::runner::request_interrupt`]), so that a study or a calibration stops within a
+/// step and keeps the runs it finished.
+fn run_interruptible(sim: &mut crate::Simulation, s: &Scenario, file: &str) -> Result<(), String> {
+    let stop = |_: &mut crate::Simulation, _: RunPosition, _: &[crate::runner::StageRecord]| {
+        if interrupt_requested() {
+            Err(RunError::Io(INTERRUPTED.into()))
+        } else {
+            Ok(())
+        }
+    };
+    let (_, failure) = run_protocol_from(
+        sim,
+        s,
+        file,
+        true,
+        RunPosition::default(),
+        &[],
+        stop,
+        |_, _| Ok(()),
+    );
+    failure.map_or(Ok(()), |f| Err(f.to_string()))
 }
 
 /// The local damping in force once stage `stage` has started: the last stage up to it that

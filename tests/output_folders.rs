@@ -198,7 +198,7 @@ fn a_summary_written_between_stages_is_not_completed() {
 fn bad_input_to_calibrate_and_study_exits_2() {
     let dir = scratch("batch-input");
     let target = ["--target", "elastic_modulus_pa=83.2e6", "--free", "emod"];
-    let cases: [(&[&str], &[&str], &str); 3] = [
+    let cases: [(&[&str], &[&str], &str); 6] = [
         (
             &["calibrate"],
             &["--budget", "0"],
@@ -206,6 +206,22 @@ fn bad_input_to_calibrate_and_study_exits_2() {
         ),
         (&["calibrate"], &[], "contact.ball_ball.model = \"csb\""),
         (&["study", "speed-error"], &[], "no stage packs a sample"),
+        // a second value would have replaced the first without a word
+        (
+            &["calibrate"],
+            &["--target", "elastic_modulus_pa=90e6"],
+            "--target `elastic_modulus_pa` is given twice",
+        ),
+        (
+            &["study", "speed-error"],
+            &["--jobs", "0"],
+            "0 is outside the allowed range [1, inf)",
+        ),
+        (
+            &["study", "speed-error"],
+            &["--scale", "0"],
+            "0 is outside the allowed range (0, inf)",
+        ),
     ];
     for (command, extra, message) in cases {
         let mut c = bin();
@@ -222,6 +238,22 @@ fn bad_input_to_calibrate_and_study_exits_2() {
         assert_eq!(o.status.code(), Some(2), "{command:?}: {}", stderr(&o));
         assert!(stderr(&o).contains(message), "{command:?}: {}", stderr(&o));
     }
+    // an output folder that cannot be made is found before the work, not after it
+    let file = dir.join("afile");
+    std::fs::write(&file, "kept").expect("a file");
+    let o = bin()
+        .args(["study", "speed-error"])
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/uniaxial_small.toml"))
+        .args(["--quiet", "--out"])
+        .arg(file.join("sub"))
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cannot create the output folder"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 /// SIGTERM stops a sweep as it stops a run: the running point writes its checkpoint, the
@@ -368,4 +400,123 @@ fn the_summary_names_the_stage_a_run_stopped_in() {
     assert_eq!(v["stopped_stage"]["steps"], 7, "{text}");
     let load_steps = v["stages"][0]["steps"].as_u64().expect("steps");
     assert_eq!(v["steps"].as_u64(), Some(load_steps + 7), "{text}");
+}
+
+/// The short uniaxial protocol the batch commands' interruption tests run: a few seconds a
+/// run at scale 3.0.
+fn short_uniaxial() -> Vec<String> {
+    [
+        "stage.pack.until={ steps = 600 }",
+        "stage.pack.pack.grow_steps=300",
+        "stage.release.until={ steps = 100 }",
+        "stage.load.wall_velocity.0.velocity=[0.0, 0.0, -2.0]",
+        "stage.load.snapshots.vtk=false",
+    ]
+    .iter()
+    .flat_map(|s| ["--set".to_string(), s.to_string()])
+    .collect()
+}
+
+/// Starts a batch command, sends SIGTERM once `ready` holds for a line of its stderr, and
+/// returns its exit status and whole stderr.
+fn terminate_when(mut command: Command, ready: impl Fn(&str) -> bool) -> (Option<i32>, String) {
+    use std::io::BufRead;
+    let mut child = command
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("csbdem starts");
+    let lines = std::io::BufReader::new(child.stderr.take().expect("stderr"));
+    let mut seen = String::new();
+    let mut sent = false;
+    for line in lines.lines().map_while(Result::ok) {
+        seen.push_str(&line);
+        seen.push('\n');
+        if !sent && ready(&line) {
+            let kill = Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .status()
+                .expect("kill runs");
+            assert!(kill.success());
+            sent = true;
+        }
+    }
+    let status = child.wait().expect("the command ends");
+    assert!(sent, "never ready: {seen}");
+    (status.code(), seen)
+}
+
+/// SIGTERM stops `study` after the step of its running run: the finished runs are written
+/// and reported, the others listed as not run, and the exit status is 130. It died at once
+/// and wrote nothing, whatever had finished.
+#[test]
+fn an_interrupted_study_keeps_the_runs_it_finished() {
+    let dir = scratch("study-interrupted");
+    let mut c = bin();
+    c.args(["study", "speed-error"])
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/uniaxial_small.toml"))
+        .args(short_uniaxial())
+        .args([
+            "--platen-speeds",
+            "2",
+            "--safeties",
+            "0.5,0.65,0.8",
+            "--local-dampings",
+            "0.7",
+            "--density-scalings",
+            "1",
+            "--scales",
+            "none",
+            "--no-reference-check",
+            "--jobs",
+            "1",
+            "--force",
+            "--out",
+        ])
+        .arg(&dir);
+    // with one job, a run's start means the one before it has finished
+    let (code, err) = terminate_when(c, |l| l.starts_with("study: run 2"));
+    assert_eq!(code, Some(130), "{err}");
+    let csv = std::fs::read_to_string(dir.join("speed_error.csv")).expect("speed_error.csv");
+    assert_eq!(csv.lines().count(), 4, "a header and three runs: {csv}");
+    assert!(csv.contains("interrupted"), "{csv}");
+    let finished = csv
+        .lines()
+        .skip(1)
+        .filter(|l| !l.contains("interrupted"))
+        .count();
+    assert!(finished >= 1, "the runs finished before it: {csv}");
+}
+
+/// SIGTERM stops `calibrate` after the step of its running evaluation: the finished ones
+/// are written, the best as `calibrated.toml`, and the exit status is 130.
+#[test]
+fn an_interrupted_calibration_keeps_its_evaluations() {
+    let dir = scratch("calibrate-interrupted");
+    let mut c = bin();
+    c.arg("calibrate")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/uniaxial_small.toml"))
+        .args(short_uniaxial())
+        .args([
+            // one free parameter cannot meet both: the budget would run out
+            "--target",
+            "elastic_modulus_pa=1.0e8",
+            "--target",
+            "yield_strength_pa=9.0e6",
+            "--free",
+            "emod",
+            "--budget",
+            "8",
+            "--jobs",
+            "1",
+            "--force",
+            "--out",
+        ])
+        .arg(&dir);
+    let (code, err) = terminate_when(c, |l| l.starts_with("[ 1]"));
+    assert_eq!(code, Some(130), "{err}");
+    let csv = std::fs::read_to_string(dir.join("calibration.csv")).expect("calibration.csv");
+    assert!(csv.lines().count() >= 3, "the evaluations so far: {csv}");
+    assert!(csv.lines().count() < 9, "not the whole budget: {csv}");
+    assert!(dir.join("calibrated.toml").exists());
 }
