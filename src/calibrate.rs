@@ -298,7 +298,7 @@ pub struct Measured {
 /// E, yield and plateau slope of a curve (`None` if it has no linear stage and plateau).
 pub fn measure_curve(c: &[CurvePoint]) -> Option<Measured> {
     let r = uniaxial::measure(c)?;
-    let fit = curve::elastic_modulus(c, uniaxial::ELASTIC_WINDOW.0, uniaxial::ELASTIC_WINDOW.1)?;
+    let (fit, _) = uniaxial::elastic_fit(c)?;
     let (lo, hi) = curve::plateau_window_after_peak(c, &fit)?;
     let xy: Vec<(f64, f64)> = c
         .iter()

@@ -122,8 +122,9 @@ fn usable(curve: &[CurvePoint]) -> bool {
 }
 
 /// Index of the first peak and whether it was ended by a drop (a true local peak)
-/// rather than being the global maximum by default.
-fn first_peak_index(curve: &[CurvePoint]) -> Option<(usize, bool)> {
+/// rather than being the global maximum by default (a flat or rising plateau, whose
+/// maximum is wherever the test stopped).
+pub fn first_peak_index(curve: &[CurvePoint]) -> Option<(usize, bool)> {
     if !usable(curve) {
         return None;
     }
@@ -178,11 +179,27 @@ pub fn elastic_modulus(curve: &[CurvePoint], lo: f64, hi: f64) -> Option<Elastic
         return None;
     }
     let (ipk, _) = first_peak_index(curve)?;
-    let peak_stress = curve[ipk].stress;
-    if peak_stress <= 0.0 {
+    elastic_modulus_relative_to(curve, curve[ipk].stress, lo, hi)
+}
+
+/// [`elastic_modulus`] over the stresses `[lo * reference, hi * reference]` of the points
+/// at or before the first peak, for a reference stress other than the peak's (the yield
+/// strength of a curve whose plateau rises). `None` as for [`elastic_modulus`], or if the
+/// reference is not positive.
+pub fn elastic_modulus_relative_to(
+    curve: &[CurvePoint],
+    reference: f64,
+    lo: f64,
+    hi: f64,
+) -> Option<ElasticFit> {
+    if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi) {
         return None;
     }
-    let (window_lo, window_hi) = (lo * peak_stress, hi * peak_stress);
+    let (ipk, _) = first_peak_index(curve)?;
+    if !(reference > 0.0 && reference.is_finite()) {
+        return None;
+    }
+    let (window_lo, window_hi) = (lo * reference, hi * reference);
     let xy: Vec<(f64, f64)> = curve[..=ipk]
         .iter()
         .filter(|p| window_lo <= p.stress && p.stress <= window_hi)

@@ -5,8 +5,55 @@ use serde::{Deserialize, Serialize};
 
 use super::curve::{self, CurvePoint};
 
-/// The stress window of the elastic fit, as fractions of the first-peak stress.
+/// The stress window of the elastic fit, as fractions of its reference stress (see
+/// [`elastic_fit`]).
 pub const ELASTIC_WINDOW: (f64, f64) = (0.1, 0.5);
+/// Most rounds of [`elastic_fit`]'s fixed point (it settles in two or three).
+const YIELD_REFERENCE_ROUNDS: usize = 20;
+
+/// The stress the elastic window is a fraction of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ElasticReference {
+    /// The first peak, ended by a drop.
+    FirstPeak,
+    /// The yield strength, where the curve has no drop (a flat or rising plateau).
+    YieldStrength,
+}
+
+/// The elastic line of a curve: least squares over the stresses [`ELASTIC_WINDOW`] of the
+/// first peak when a drop ends it. A flat or rising plateau has no such peak, and its
+/// maximum is wherever the test stopped, so a window of that would move with the test's end
+/// strain (and with RSC, which tilts the plateau): there the window is a fraction of the
+/// yield strength, found as the fixed point of the fit and the tangent-intersection yield.
+pub fn elastic_fit(curve: &[CurvePoint]) -> Option<(curve::ElasticFit, ElasticReference)> {
+    let (lo, hi) = ELASTIC_WINDOW;
+    let mut fit = curve::elastic_modulus(curve, lo, hi)?;
+    let (_, by_drop) = curve::first_peak_index(curve)?;
+    if by_drop {
+        return Some((fit, ElasticReference::FirstPeak));
+    }
+    for _ in 0..YIELD_REFERENCE_ROUNDS {
+        let Some(y) = yield_point(curve, &fit) else {
+            break;
+        };
+        let Some(next) = curve::elastic_modulus_relative_to(curve, y.strength, lo, hi) else {
+            break;
+        };
+        // the same points give the same line: a fixed point
+        let settled = next.points == fit.points && next.modulus == fit.modulus;
+        fit = next;
+        if settled {
+            break;
+        }
+    }
+    Some((fit, ElasticReference::YieldStrength))
+}
+
+/// The tangent-intersection yield point of `curve` against the elastic line `fit`.
+fn yield_point(curve: &[CurvePoint], fit: &curve::ElasticFit) -> Option<curve::YieldPoint> {
+    let (lo, hi) = curve::plateau_window_after_peak(curve, fit)?;
+    curve::yield_by_tangent_intersection(curve, fit, lo, hi)
+}
 /// Relative departure from the elastic line that ends linearity.
 pub const LINEARITY_TOLERANCE: f64 = 0.02;
 
@@ -35,7 +82,7 @@ pub struct UniaxialResult {
 
 /// Measures E, yield, peak and end of linearity of a curve.
 pub fn measure(curve: &[CurvePoint]) -> Option<UniaxialResult> {
-    let fit = curve::elastic_modulus(curve, ELASTIC_WINDOW.0, ELASTIC_WINDOW.1)?;
+    let (fit, reference) = elastic_fit(curve)?;
     let (lo, hi) = curve::plateau_window_after_peak(curve, &fit)?;
     let y = curve::yield_by_tangent_intersection(curve, &fit, lo, hi)?;
     let peak = curve::peak(curve)?;
@@ -43,9 +90,14 @@ pub fn measure(curve: &[CurvePoint]) -> Option<UniaxialResult> {
     Some(UniaxialResult {
         elastic_modulus_pa: fit.modulus,
         elastic_modulus_rule: format!(
-            "least squares over stresses {:.0}-{:.0}% of the first peak ({:.3e}-{:.3e} Pa, {} points, r2 {:.4})",
+            "least squares over stresses {:.0}-{:.0}% of {} ({:.3e}-{:.3e} Pa, {} points, r2 {:.4})",
             ELASTIC_WINDOW.0 * 100.0,
             ELASTIC_WINDOW.1 * 100.0,
+            match reference {
+                ElasticReference::FirstPeak => "the first peak",
+                ElasticReference::YieldStrength =>
+                    "the yield strength (no drop after the first peak; fixed point with the yield rule)",
+            },
             fit.window_lo,
             fit.window_hi,
             fit.points,
@@ -138,5 +190,61 @@ mod tests {
         assert!((r.elastic_modulus_pa - 80e6).abs() < 1e-3 * 80e6, "{r:?}");
         assert!((r.yield_strength_pa - 5.2e6).abs() < 0.01 * 5.2e6, "{r:?}");
         assert_eq!(r.initial_stress_pa, 0.4e6);
+    }
+
+    /// A softly curved elastic stage, a knee at strain 0.06 and a rising plateau.
+    fn rising_plateau(end: f64, plateau_slope: f64) -> Vec<CurvePoint> {
+        let n = (end / 0.0005).round() as usize;
+        (0..=n)
+            .map(|i| {
+                let e = i as f64 * 0.0005;
+                let elastic = |e: f64| 100e6 * e * (1.0 - 2.0 * e);
+                let s = if e < 0.06 {
+                    elastic(e)
+                } else {
+                    elastic(0.06) + plateau_slope * (e - 0.06)
+                };
+                CurvePoint {
+                    strain: e,
+                    stress: s,
+                }
+            })
+            .collect()
+    }
+
+    /// On a plateau that keeps rising, E does not depend on where the test stops, and
+    /// little on the plateau's slope (what RSC sets; it moves the yield point a little): the
+    /// window is a fraction of the yield strength. Relative to the last, largest stress it
+    /// moved with both.
+    #[test]
+    fn e_of_a_rising_plateau_is_the_same_whatever_the_end_strain() {
+        let e = |c: &[CurvePoint]| measure(c).expect("measured").elastic_modulus_pa;
+        let old = |c: &[CurvePoint]| curve::elastic_modulus(c, 0.1, 0.5).expect("fit").modulus;
+        let (short, long) = (rising_plateau(0.12, 10e6), rising_plateau(0.2, 10e6));
+        let steep = rising_plateau(0.2, 20e6);
+        assert_eq!(e(&short), e(&long));
+        assert_ne!(old(&short), old(&long), "the old window moved with the end");
+        let change = |a: f64, b: f64| (a / b - 1.0).abs();
+        assert!(change(e(&steep), e(&long)) < 0.002);
+        assert!(change(e(&steep), e(&long)) < 0.5 * change(old(&steep), old(&long)));
+        let r = measure(&long).expect("measured");
+        assert!(
+            r.elastic_modulus_rule.contains("of the yield strength"),
+            "{}",
+            r.elastic_modulus_rule
+        );
+        // a curve whose first peak ends in a drop keeps the first peak's window
+        let mut dropping = rising_plateau(0.08, 0.0);
+        let last = dropping.last().copied().expect("points");
+        dropping.extend((1..=40).map(|i| CurvePoint {
+            strain: last.strain + i as f64 * 0.0005,
+            stress: last.stress * (1.0 - 0.004 * i as f64),
+        }));
+        let r = measure(&dropping).expect("measured");
+        assert!(
+            r.elastic_modulus_rule.contains("of the first peak"),
+            "{}",
+            r.elastic_modulus_rule
+        );
     }
 }
