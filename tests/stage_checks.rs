@@ -275,3 +275,38 @@ until = { steps = 200 }
         Some(&serde_json::json!([{ "stage": "press", "strain": 0.5 }]))
     );
 }
+
+/// A bond stage that comes first, before any step has listed the contacts, bonds the balls
+/// that touch: it bonded none, without a word.
+#[test]
+fn a_bond_stage_before_any_step_bonds_the_touching_balls() {
+    let text = r#"version = 1
+[bodies]
+density = 1000.0
+balls = [
+  { position = [0, 0, 0], radius = 0.1 },
+  { position = [0.19, 0, 0], radius = 0.1 },
+  { position = [1.0, 0, 0], radius = 0.1 },
+]
+[contact.ball_ball]
+model = "csb"
+kn = 1000.0
+eps_y = 0.1
+rsc = 0.1
+tensile_strength = 1.0
+shear_strength = 1.0
+strength_unit = "force"
+[motion]
+time_step = 1.0e-4
+rotation = "off"
+[[stage]]
+name = "bond"
+bond = { gap_tolerance = 0.0 }
+until = { steps = 1 }
+"#;
+    let (sim, _) = run_text(text);
+    let report = sim
+        .world
+        .resource::<csbdem::systems::output::report::Report>();
+    assert_eq!(report.get("bonding.bonds"), Some(1.0), "the touching pair only");
+}

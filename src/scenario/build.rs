@@ -375,6 +375,14 @@ pub fn apply_stage_start(
         report.set("packing.scale", p.scale);
     }
     if let Some(b) = &st.bond {
+        // a bond stage before any step would find no contacts listed: list them first
+        if sim
+            .world
+            .get_resource::<crate::systems::broadphase::NeighborList>()
+            .is_some_and(|l| l.rebuilds == 0)
+        {
+            crate::systems::broadphase::rebuild_contacts(&mut sim.world);
+        }
         let n = bond_contacts(
             &mut sim.world,
             b.gap_tolerance,

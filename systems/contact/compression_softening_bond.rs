@@ -12,6 +12,12 @@
 //! 4. tension: bonded breaks at `Ft < -T_F` (both forces vanish); unbonded `Fn = max(0, Ft)`;
 //! 5. shear as LCB ([`super::shear`]).
 //!
+//! The permanent set lasts as long as the contact's row: bonded rows stay in the table at any
+//! distance, but an unbonded crushed contact whose balls part beyond the Verlet skin leaves
+//! it (as PFC deletes a contact that leaves its detection range), and meets again as a fresh
+//! contact with `delta_p = 0`. In the paper's uniaxial test (the README's main job) the
+//! count of yielded contacts never falls over the 411 rows of its `stress_strain.csv`.
+//!
 //! `delta_ref` is the overlap at which the bond was made force-free: 0 for the spec's
 //! reading (a bond made at touching), the bonding-time overlap when a packed sample is bonded
 //! with `reference = "current"` (then `delta_p` starts at `delta_ref` too, and yield counts
