@@ -133,7 +133,7 @@ pub fn parse_free(text: &str) -> Result<Vec<FreeParam>, String> {
 /// A measured quantity a target can be set on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TargetKind {
-    /// Elastic modulus, Pa (least squares over 10-50% of the first peak).
+    /// Elastic modulus, Pa (the uniaxial rule: `analysis::uniaxial::elastic_fit`).
     ElasticModulus,
     /// Yield strength, Pa (tangent intersection).
     YieldStrength,
@@ -720,15 +720,9 @@ fn relative_errors(
                 TargetKind::YieldStrength => {
                     m.yield_strength_pa / t.yield_strength_pa.unwrap_or(1.0) - 1.0
                 }
-                // relative to the target like the others; a flat plateau's (0) against E*
+                // against E* (the slope scatters by 1-2% of E, some 10% of itself)
                 TargetKind::PlateauSlope => {
-                    let target = t.plateau_slope_pa.unwrap_or(0.0);
-                    let scale = if target != 0.0 {
-                        target.abs()
-                    } else {
-                        slope_scale
-                    };
-                    (m.plateau_slope_pa - target) / scale
+                    (m.plateau_slope_pa - t.plateau_slope_pa.unwrap_or(0.0)) / slope_scale
                 }
             };
             (*k, e)
@@ -891,7 +885,8 @@ pub fn calibrate(path: &Path, settings: &Settings) -> Result<Calibration, Calibr
             .unwrap_or(1.0);
         0.99 / factor
     };
-    // the residual scale of the slope: E* (or 10 sigma_y*), else the slope itself
+    // the scale of the slope's residual and error: E* (or 10 sigma_y*), else the slope
+    // itself (it was 1 Pa, which no calibration could meet)
     let slope_scale = targets
         .elastic_modulus_pa
         .or(targets.yield_strength_pa.map(|y| 10.0 * y))

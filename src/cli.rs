@@ -136,7 +136,9 @@ pub enum Command {
         /// Evaluations allowed on the small sample.
         #[arg(long, default_value_t = 20)]
         budget: usize,
-        /// Largest relative error accepted on each target.
+        /// Largest error accepted on each target: relative for E and the yield strength; for
+        /// the plateau slope, its difference over the E target (else 10x the yield target,
+        /// else the slope target itself), as the slope scatters by 1-2% of E.
         #[arg(long, default_value_t = 0.005)]
         tolerance: f64,
         /// Pack scale of the small-sample phase, above 0 (default: 3.0 if the scenario's is
@@ -439,8 +441,6 @@ fn dispatch(cli: Cli) -> ExitCode {
 /// Exit status of a run stopped by Ctrl-C or SIGTERM (after writing its checkpoint).
 pub const INTERRUPTED_EXIT: u8 = 130;
 
-/// Ctrl-C and SIGTERM ask the run to stop after its step ([`runner::request_interrupt`]);
-/// a second one stops the process at once, without a checkpoint.
 /// Makes a batch command's output folder before its runs, so that a folder that cannot be
 /// made (a file in its path) is found before the work, not after it. Returns whether the
 /// folder is new.
@@ -473,13 +473,15 @@ fn batch_failed(out: &std::path::Path, new: bool, bad_input: bool) -> ExitCode {
     }
 }
 
+/// Ctrl-C and SIGTERM ask the runs to stop after their step ([`runner::request_interrupt`]);
+/// a second one stops the process at once, writing nothing more.
 fn install_interrupt_handler() {
     let result = ctrlc::set_handler(|| {
         if runner::request_interrupt() {
-            eprintln!("\nsecond interrupt: stopping now, without a checkpoint");
+            eprintln!("\nsecond interrupt: stopping now, writing nothing more");
             std::process::exit(i32::from(INTERRUPTED_EXIT));
         }
-        eprintln!("\ninterrupt: finishing the step, then writing a checkpoint and the outputs");
+        eprintln!("\ninterrupt: finishing the step, then writing what is done");
     });
     if let Err(e) = result {
         eprintln!("warning: Ctrl-C will not write a checkpoint: {e}");

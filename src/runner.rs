@@ -166,7 +166,9 @@ fn pool_and_folder(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
 
 /// Runs a loaded scenario; returns the summary that was written. A checkpoint left in the
 /// folder by an earlier run is removed once the run is built, so `--resume` never continues
-/// a stale one (and a run that cannot start keeps it).
+/// a stale one (and a run that cannot start keeps it), and so are the files an earlier run's
+/// `summary.json` lists ([`earlier_run::remove_earlier_outputs`]): a caller that must keep
+/// a folder's outputs checks it first, as the CLI does with [`check_output_folder`].
 pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
     let pool = pool_and_folder(opts)?;
     let threads = pool.current_num_threads();

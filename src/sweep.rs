@@ -253,7 +253,12 @@ pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> s
                 .map(|x| format!("{x:?}"))
                 .unwrap_or_default()
         };
-        let count = |s: &Value, k: &str| s.get(k).map(|v| v.to_string()).unwrap_or_default();
+        let count = |s: &Value, k: &str| {
+            s.get(k)
+                .and_then(|v| v.as_u64())
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        };
         match &r.outcome {
             Ok(s) => csv.push_str(&format!(
                 "{},{},{},{},{},true,,",

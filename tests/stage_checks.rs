@@ -308,5 +308,9 @@ until = { steps = 1 }
     let report = sim
         .world
         .resource::<csbdem::systems::output::report::Report>();
-    assert_eq!(report.get("bonding.bonds"), Some(1.0), "the touching pair only");
+    assert_eq!(
+        report.get("bonding.bonds"),
+        Some(1.0),
+        "the touching pair only"
+    );
 }

@@ -16,8 +16,32 @@ const YIELD_REFERENCE_ROUNDS: usize = 20;
 pub enum ElasticReference {
     /// The first peak, ended by a drop.
     FirstPeak,
-    /// The yield strength, where the curve has no drop (a flat or rising plateau).
-    YieldStrength,
+    /// The yield strength, where the curve has no drop (a flat or rising plateau); `settled`
+    /// says the fit and the yield reached a fixed point within the rounds allowed.
+    YieldStrength {
+        /// Whether the last round gave the same points as the one before.
+        settled: bool,
+    },
+    /// The largest stress: a curve without a drop whose yield point could not be found.
+    LargestStress,
+}
+
+impl ElasticReference {
+    /// How the rule names it in `elastic_modulus_rule`.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::FirstPeak => "the first peak",
+            Self::YieldStrength { settled: true } => {
+                "the yield strength (no drop after the first peak; fixed point with the yield rule)"
+            }
+            Self::YieldStrength { settled: false } => {
+                "the yield strength (no drop after the first peak; the yield rule's last round, not settled)"
+            }
+            Self::LargestStress => {
+                "the largest stress (no drop after the first peak, and no yield point to refer to)"
+            }
+        }
+    }
 }
 
 /// The elastic line of a curve: least squares over the stresses [`ELASTIC_WINDOW`] of the
@@ -32,6 +56,7 @@ pub fn elastic_fit(curve: &[CurvePoint]) -> Option<(curve::ElasticFit, ElasticRe
     if by_drop {
         return Some((fit, ElasticReference::FirstPeak));
     }
+    let mut reference = ElasticReference::LargestStress;
     for _ in 0..YIELD_REFERENCE_ROUNDS {
         let Some(y) = yield_point(curve, &fit) else {
             break;
@@ -42,11 +67,12 @@ pub fn elastic_fit(curve: &[CurvePoint]) -> Option<(curve::ElasticFit, ElasticRe
         // the same points give the same line: a fixed point
         let settled = next.points == fit.points && next.modulus == fit.modulus;
         fit = next;
+        reference = ElasticReference::YieldStrength { settled };
         if settled {
             break;
         }
     }
-    Some((fit, ElasticReference::YieldStrength))
+    Some((fit, reference))
 }
 
 /// The tangent-intersection yield point of `curve` against the elastic line `fit`.
@@ -93,11 +119,7 @@ pub fn measure(curve: &[CurvePoint]) -> Option<UniaxialResult> {
             "least squares over stresses {:.0}-{:.0}% of {} ({:.3e}-{:.3e} Pa, {} points, r2 {:.4})",
             ELASTIC_WINDOW.0 * 100.0,
             ELASTIC_WINDOW.1 * 100.0,
-            match reference {
-                ElasticReference::FirstPeak => "the first peak",
-                ElasticReference::YieldStrength =>
-                    "the yield strength (no drop after the first peak; fixed point with the yield rule)",
-            },
+            reference.describe(),
             fit.window_lo,
             fit.window_hi,
             fit.points,

@@ -226,6 +226,8 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
             ));
         }
         apply_motion(&mut sim, &s.motion, 1.0);
+        // gravity stays the sample's: it was divided by the density scaling that the sample's
+        // masses still carry, which the file does not record
         set_skin_from_balls(&mut sim, s.motion.skin);
     } else if let Some(rel) = &s.bodies.xyzr {
         let path = base.join(rel);
