@@ -1097,6 +1097,12 @@ fn calibrate(scenario_path: &std::path::Path, a: CalibrateArgs) -> ExitCode {
     }
     if let Some(p) = &a.target_curve {
         match cal::read_curve_file(p) {
+            Ok(c) if cal::measure_curve(&c).is_none() => {
+                return usage(format!(
+                    "{}: --target-curve: the curve has no linear stage and plateau to measure",
+                    p.display()
+                ));
+            }
             Ok(c) => targets.curve = Some(c),
             Err(e) => return usage(e),
         }

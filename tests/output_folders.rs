@@ -238,6 +238,30 @@ fn bad_input_to_calibrate_and_study_exits_2() {
         assert_eq!(o.status.code(), Some(2), "{command:?}: {}", stderr(&o));
         assert!(stderr(&o).contains(message), "{command:?}: {}", stderr(&o));
     }
+    // a target curve that cannot be measured is named
+    let straight = dir.with_extension("straight.csv");
+    let rows: String = (0..50)
+        .map(|i| format!("{},{}\n", i as f64 * 0.002, i as f64 * 0.002 * 1e8))
+        .collect();
+    std::fs::write(&straight, format!("strain,stress_pa\n{rows}")).expect("a curve");
+    let o = bin()
+        .arg("calibrate")
+        .arg(scenario())
+        .arg("--target-curve")
+        .arg(&straight)
+        .args(["--quiet", "--force", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("csbdem runs");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!(
+            "{}: --target-curve: the curve has no linear stage",
+            straight.display()
+        )),
+        "{}",
+        stderr(&o)
+    );
     // an output folder that cannot be made is found before the work, not after it
     let file = dir.join("afile");
     std::fs::write(&file, "kept").expect("a file");
