@@ -320,6 +320,14 @@ pub fn run_protocol_from(
         } else {
             let r0 = neighbour_rebuilds(sim);
             if let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
+                // stopped at its start: no step taken
+                sim.world.insert_resource(StoppedStage(StageRecord {
+                    name: st.name.clone(),
+                    steps: 0,
+                    simulated_time_s: 0.0,
+                    wall_seconds: 0.0,
+                    neighbour_rebuilds: 0,
+                }));
                 failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
                 break;
             }

@@ -209,6 +209,12 @@ until = {{ steps = 1 }}
         msg.contains("stage[0].ball_velocity[0].ball: no ball 5: the scene holds 2 balls"),
         "{msg}"
     );
+    // the summary's `stopped_stage`: the stage, stopped at its start
+    let stopped = sim
+        .world
+        .get_resource::<csbdem::runner::StoppedStage>()
+        .expect("the stage the run stopped in");
+    assert_eq!((stopped.0.name.as_str(), stopped.0.steps), ("push", 0));
 }
 
 /// `max_steps` is the stage's budget whatever its condition: a step count above it is not
