@@ -252,6 +252,12 @@ impl Simulation {
         self.next_wall_id = self.next_wall_id.max(next);
     }
 
+    /// Each ball's [`BallId`] by table row: the rows that [`ContactEnds`] holds, so
+    /// `ids[ends.a as usize]` is a contact's first ball.
+    pub fn ball_ids_by_row(&mut self) -> Vec<u32> {
+        ball_ids_by_row(&mut self.world)
+    }
+
     /// Number of balls.
     pub fn ball_count(&mut self) -> usize {
         self.world
@@ -348,6 +354,13 @@ pub type BallBundle = (
     (AngularVelocity, Force, Torque),
     (Radius, Mass, MomentOfInertia, BallMotion, ReferencePosition),
 );
+
+/// Each ball's [`BallId`] by table row ([`Simulation::ball_ids_by_row`]). The ball table is
+/// one table ([`crate::table`]), so a query visits its rows in order.
+pub fn ball_ids_by_row(world: &mut World) -> Vec<u32> {
+    let mut q = world.query_filtered::<&BallId, With<Ball>>();
+    q.iter(world).map(|b| b.0).collect()
+}
 
 /// The components of one ball. A radius that is not a positive number is a programming
 /// error (scenarios check theirs) and panics: a negative one would touch nothing, silently.

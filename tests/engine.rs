@@ -701,3 +701,28 @@ fn a_wall_normal_of_any_length_is_a_direction() {
     let rest = r - m * 9.81 / kn;
     assert!((z - rest).abs() < 1e-3 * r, "rests at {z}, expected {rest}");
 }
+
+/// A contact's ends are table rows; `ball_ids_by_row` turns them into the balls' ids.
+#[test]
+fn contact_ends_name_their_balls_through_the_row_table() {
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
+        false,
+        TimeStepRule::Fixed(1e-6),
+    );
+    sim.spawn_balls([
+        ball(DVec3::new(0.0, 0.0, 0.0), 1e-3),
+        ball(DVec3::new(5.0e-3, 0.0, 0.0), 1e-3),
+        ball(DVec3::new(1.9e-3, 0.0, 0.0), 1e-3),
+    ]);
+    sim.step().expect("a step");
+    let ids = sim.ball_ids_by_row();
+    assert_eq!(ids.len(), 3);
+    let mut q = sim.world.query::<(&ContactEnds, &ContactReading)>();
+    let touching: Vec<(u32, u32)> = q
+        .iter(&sim.world)
+        .filter(|(e, r)| !e.is_wall() && r.overlap > 0.0)
+        .map(|(e, _)| (ids[e.a as usize], ids[e.b as usize]))
+        .collect();
+    assert_eq!(touching, vec![(0, 2)], "balls 0 and 2 overlap");
+}

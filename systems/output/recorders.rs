@@ -274,10 +274,7 @@ pub const STRESS_STRAIN_COLUMNS: [&str; 11] = [
 ];
 
 fn contact_force_rows(world: &mut World, time: f64, step: u64) -> Vec<Vec<f64>> {
-    let ids: Vec<u32> = {
-        let mut q = world.query_filtered::<&BallId, With<Ball>>();
-        q.iter(world).map(|b| b.0).collect()
-    };
+    let ids = crate::simulation::ball_ids_by_row(world);
     let mut q =
         world.query_filtered::<(&ContactEnds, &ContactReading, &ShearForce), With<Contact>>();
     let mut rows = Vec::new();
