@@ -726,3 +726,61 @@ fn contact_ends_name_their_balls_through_the_row_table() {
         .collect();
     assert_eq!(touching, vec![(0, 2)], "balls 0 and 2 overlap");
 }
+
+/// A plugin added twice is ignored, its settings too; its resource changes them.
+#[test]
+fn a_plugin_added_twice_keeps_its_first_settings() {
+    use csbdem::systems::watchdog::{EnergyWatch, WatchdogPlugin};
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
+        false,
+        TimeStepRule::Fixed(1e-6),
+    );
+    sim.add_plugin(WatchdogPlugin { tolerance: 5.0 });
+    assert_eq!(sim.world.resource::<EnergyWatch>().tolerance, 1.0);
+    assert_eq!(
+        sim.plugins().iter().filter(|p| **p == "watchdog").count(),
+        1
+    );
+    sim.world.resource_mut::<EnergyWatch>().tolerance = 5.0;
+    sim.step().expect("a step");
+    assert_eq!(sim.world.resource::<EnergyWatch>().tolerance, 5.0);
+}
+
+/// The displacement check watches positions: a radius grown by a system outside the
+/// integrator touches a ball that is not listed only after `request_rebuild`.
+#[test]
+fn a_grown_radius_touches_after_a_rebuild_request() {
+    use csbdem::systems::broadphase::request_rebuild;
+    let mut sim = sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
+        false,
+        TimeStepRule::Fixed(1e-6),
+    );
+    let mut far = ball(DVec3::new(2.5e-3, 0.0, 0.0), 1e-3);
+    far.motion = BallMotion::Prescribed;
+    let mut near = ball(DVec3::ZERO, 1e-3);
+    near.motion = BallMotion::Prescribed;
+    sim.spawn_balls([near, far]);
+    sim.step().expect("a step");
+    let touching = |sim: &mut Simulation| {
+        let mut q = sim.world.query::<&ContactReading>();
+        q.iter(&sim.world).filter(|r| r.normal_force > 0.0).count()
+    };
+    assert_eq!(touching(&mut sim), 0, "0.5 mm apart");
+    let mut q = sim.world.query::<(&BallId, &mut Radius)>();
+    for (id, mut r) in q.iter_mut(&mut sim.world) {
+        if id.0 == 1 {
+            r.0 = 1.6e-3; // 0.1 mm into its neighbour
+        }
+    }
+    sim.step().expect("a step");
+    assert_eq!(touching(&mut sim), 0, "not listed: the skin is 0.1 mm");
+    request_rebuild(&mut sim.world);
+    sim.step().expect("a step");
+    assert_eq!(
+        touching(&mut sim),
+        1,
+        "listed and touching after the request"
+    );
+}
