@@ -298,8 +298,7 @@ pub struct Measured {
 /// E, yield and plateau slope of a curve (`None` if it has no linear stage and plateau).
 pub fn measure_curve(c: &[CurvePoint]) -> Option<Measured> {
     let r = uniaxial::measure(c)?;
-    let (fit, _) = uniaxial::elastic_fit(c)?;
-    let (lo, hi) = curve::plateau_window_after_peak(c, &fit)?;
+    let (lo, hi) = r.plateau_window;
     let xy: Vec<(f64, f64)> = c
         .iter()
         .filter(|p| lo <= p.strain && p.strain <= hi)

@@ -315,25 +315,26 @@ pub fn run_protocol_from(
                 break;
             }
         }
+        let stage_start = Instant::now();
         let (t0, k0, r0) = if resumed {
             (from.start_time, from.steps, from.rebuilds_at_start)
         } else {
-            let r0 = neighbour_rebuilds(sim);
-            if let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
-                // stopped at its start: no step taken
-                sim.world.insert_resource(StoppedStage(StageRecord {
-                    name: st.name.clone(),
-                    steps: 0,
-                    simulated_time_s: 0.0,
-                    wall_seconds: 0.0,
-                    neighbour_rebuilds: 0,
-                }));
-                failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
-                break;
-            }
-            (sim.time(), 0, r0)
+            (sim.time(), 0, neighbour_rebuilds(sim))
         };
-        let stage_start = Instant::now();
+        // what the stage did by now: its record when it ends, or the summary's
+        // `stopped_stage` when it stops
+        let record = |sim: &Simulation, steps: u64| StageRecord {
+            name: st.name.clone(),
+            steps,
+            simulated_time_s: sim.time() - t0,
+            wall_seconds: stage_start.elapsed().as_secs_f64(),
+            neighbour_rebuilds: neighbour_rebuilds(sim).saturating_sub(r0),
+        };
+        if !resumed && let Err((key, msg)) = build::apply_stage_start(sim, s, i) {
+            sim.world.insert_resource(StoppedStage(record(sim, 0)));
+            failure = Some(RunError::Scenario(ScenarioError::new(file, &key, msg)));
+            break;
+        }
         let mut taken = k0;
         let result = match &st.until {
             Some(until) => {
@@ -362,25 +363,13 @@ pub fn run_protocol_from(
             Ok(n) => n,
             Err(e) => {
                 // the summary says how far the stage got, beside the stages that ended
-                sim.world.insert_resource(StoppedStage(StageRecord {
-                    name: st.name.clone(),
-                    steps: taken,
-                    simulated_time_s: sim.time() - t0,
-                    wall_seconds: stage_start.elapsed().as_secs_f64(),
-                    neighbour_rebuilds: neighbour_rebuilds(sim).saturating_sub(r0),
-                }));
+                sim.world.insert_resource(StoppedStage(record(sim, taken)));
                 failure = Some(e);
                 break;
             }
         };
         build::finish_stage(sim, s, i);
-        stages.push(StageRecord {
-            name: st.name.clone(),
-            steps,
-            simulated_time_s: sim.time() - t0,
-            wall_seconds: stage_start.elapsed().as_secs_f64(),
-            neighbour_rebuilds: neighbour_rebuilds(sim).saturating_sub(r0),
-        });
+        stages.push(record(sim, steps));
         if let Err(e) = on_stage_end(sim, &stages) {
             failure = Some(e);
             break;

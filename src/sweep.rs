@@ -152,7 +152,8 @@ pub fn load_points(
     out: &Path,
 ) -> Result<(Vec<Point>, Vec<LoadedScenario>), ScenarioError> {
     let file = scenario_path.display().to_string();
-    let base = scenario::load(scenario_path, base_overrides)?;
+    // the file and the fixed overrides are checked first, before any swept key
+    scenario::load(scenario_path, base_overrides)?;
     let mut doc: toml::Table = std::fs::read_to_string(scenario_path)
         .ok()
         .and_then(|t| t.parse().ok())
@@ -160,7 +161,6 @@ pub fn load_points(
     for o in base_overrides {
         let _ = scenario::overrides::apply(&mut doc, o);
     }
-    drop(base);
     check_distinct_keys(params, |k| scenario::overrides::canonical_path(&doc, k))
         .map_err(|e| ScenarioError::new(&file, "", e))?;
     let points = grid(params, out);

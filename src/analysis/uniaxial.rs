@@ -58,7 +58,7 @@ pub fn elastic_fit(curve: &[CurvePoint]) -> Option<(curve::ElasticFit, ElasticRe
     }
     let mut reference = ElasticReference::LargestStress;
     for _ in 0..YIELD_REFERENCE_ROUNDS {
-        let Some(y) = yield_point(curve, &fit) else {
+        let Some((_, y)) = yield_point(curve, &fit) else {
             break;
         };
         let Some(next) = curve::elastic_modulus_relative_to(curve, y.strength, lo, hi) else {
@@ -75,10 +75,15 @@ pub fn elastic_fit(curve: &[CurvePoint]) -> Option<(curve::ElasticFit, ElasticRe
     Some((fit, reference))
 }
 
-/// The tangent-intersection yield point of `curve` against the elastic line `fit`.
-fn yield_point(curve: &[CurvePoint], fit: &curve::ElasticFit) -> Option<curve::YieldPoint> {
-    let (lo, hi) = curve::plateau_window_after_peak(curve, fit)?;
-    curve::yield_by_tangent_intersection(curve, fit, lo, hi)
+/// The tangent-intersection yield point of `curve` against the elastic line `fit`, with the
+/// strain window of the plateau line it was found with.
+fn yield_point(
+    curve: &[CurvePoint],
+    fit: &curve::ElasticFit,
+) -> Option<((f64, f64), curve::YieldPoint)> {
+    let window = curve::plateau_window_after_peak(curve, fit)?;
+    let y = curve::yield_by_tangent_intersection(curve, fit, window.0, window.1)?;
+    Some((window, y))
 }
 /// Relative departure from the elastic line that ends linearity.
 pub const LINEARITY_TOLERANCE: f64 = 0.02;
@@ -96,6 +101,9 @@ pub struct UniaxialResult {
     pub yield_strain: f64,
     /// How it was measured.
     pub yield_rule: String,
+    /// Strain window of the plateau line the yield rule fitted (`calibrate` takes the plateau
+    /// slope over it).
+    pub plateau_window: (f64, f64),
     /// Largest stress of the curve, Pa.
     pub peak_stress_pa: f64,
     /// Strain where the curve leaves the elastic line by more than the tolerance.
@@ -109,8 +117,7 @@ pub struct UniaxialResult {
 /// Measures E, yield, peak and end of linearity of a curve.
 pub fn measure(curve: &[CurvePoint]) -> Option<UniaxialResult> {
     let (fit, reference) = elastic_fit(curve)?;
-    let (lo, hi) = curve::plateau_window_after_peak(curve, &fit)?;
-    let y = curve::yield_by_tangent_intersection(curve, &fit, lo, hi)?;
+    let ((lo, hi), y) = yield_point(curve, &fit)?;
     let peak = curve::peak(curve)?;
     let eol = curve::end_of_linearity(curve, &fit, LINEARITY_TOLERANCE).map(|p| p.strain);
     Some(UniaxialResult {
@@ -127,6 +134,7 @@ pub fn measure(curve: &[CurvePoint]) -> Option<UniaxialResult> {
         ),
         yield_strength_pa: y.strength,
         yield_strain: y.strain,
+        plateau_window: (lo, hi),
         yield_rule: format!(
             "{}: elastic line meets the plateau line fitted over strain {:.4}-{:.4}",
             y.rule, lo, hi
