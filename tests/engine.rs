@@ -72,6 +72,16 @@ fn sim_with(models: ContactModels, rotation: bool, dt: TimeStepRule) -> Simulati
     sim
 }
 
+/// Frictionless, rotation-free soft linear contacts (kn = ks = 1e4 N/m) at a 1 us step: a
+/// scene for what the engine does around the law, not for the law.
+fn soft_scene() -> Simulation {
+    sim_with(
+        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
+        false,
+        TimeStepRule::Fixed(1e-6),
+    )
+}
+
 #[test]
 fn local_damping_shrinks_each_half_cycle_by_the_theoretical_factor() {
     let kn = 1.0e3;
@@ -616,11 +626,7 @@ fn dem_plugins_compute_the_friction_and_rotation_their_models_ask_for() {
 /// the row: the next step stops with a diagnosis instead.
 #[test]
 fn a_despawned_ball_stops_the_next_step_with_a_diagnosis() {
-    let mut sim = sim_with(
-        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
-        false,
-        TimeStepRule::Fixed(1e-6),
-    );
+    let mut sim = soft_scene();
     sim.spawn_balls([
         ball(DVec3::new(0.0, 0.0, 0.0), 1e-3),
         ball(DVec3::new(1.9e-3, 0.0, 0.0), 1e-3),
@@ -705,11 +711,7 @@ fn a_wall_normal_of_any_length_is_a_direction() {
 /// A contact's ends are table rows; `ball_ids_by_row` turns them into the balls' ids.
 #[test]
 fn contact_ends_name_their_balls_through_the_row_table() {
-    let mut sim = sim_with(
-        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
-        false,
-        TimeStepRule::Fixed(1e-6),
-    );
+    let mut sim = soft_scene();
     sim.spawn_balls([
         ball(DVec3::new(0.0, 0.0, 0.0), 1e-3),
         ball(DVec3::new(5.0e-3, 0.0, 0.0), 1e-3),
@@ -731,11 +733,7 @@ fn contact_ends_name_their_balls_through_the_row_table() {
 #[test]
 fn a_plugin_added_twice_keeps_its_first_settings() {
     use csbdem::systems::watchdog::{EnergyWatch, WatchdogPlugin};
-    let mut sim = sim_with(
-        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
-        false,
-        TimeStepRule::Fixed(1e-6),
-    );
+    let mut sim = soft_scene();
     sim.add_plugin(WatchdogPlugin { tolerance: 5.0 });
     assert_eq!(sim.world.resource::<EnergyWatch>().tolerance, 1.0);
     assert_eq!(
@@ -752,11 +750,7 @@ fn a_plugin_added_twice_keeps_its_first_settings() {
 #[test]
 fn a_grown_radius_touches_after_a_rebuild_request() {
     use csbdem::systems::broadphase::request_rebuild;
-    let mut sim = sim_with(
-        linear(StiffnessRule::Direct { kn: 1e4, ks: 1e4 }, 0.0),
-        false,
-        TimeStepRule::Fixed(1e-6),
-    );
+    let mut sim = soft_scene();
     let mut far = ball(DVec3::new(2.5e-3, 0.0, 0.0), 1e-3);
     far.motion = BallMotion::Prescribed;
     let mut near = ball(DVec3::ZERO, 1e-3);

@@ -110,48 +110,41 @@ fn a_run_that_cannot_start_keeps_the_folder_s_checkpoint() {
 #[test]
 fn a_sweep_key_given_twice_is_refused() {
     let dir = scratch("twice");
-    let o = bin()
-        .arg("sweep")
-        .arg(scenario())
-        .args([
-            "--param",
-            "contact.ball_ball.rsc=0.2,0.3",
-            "--param",
-            "contact.ball_ball.rsc=0.4",
-            "--quiet",
-            "--force",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .expect("csbdem runs");
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("--param `contact.ball_ball.rsc` is given twice"),
-        "{}",
+    // a sweep of two `--param`s into `out`, which must be refused as bad input
+    let refused = |first: &str, second: &str, out: &Path| {
+        let o = bin()
+            .arg("sweep")
+            .arg(scenario())
+            .args([
+                "--param", first, "--param", second, "--quiet", "--force", "--out",
+            ])
+            .arg(out)
+            .output()
+            .expect("csbdem runs");
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
         stderr(&o)
+    };
+    let err = refused(
+        "contact.ball_ball.rsc=0.2,0.3",
+        "contact.ball_ball.rsc=0.4",
+        &dir,
+    );
+    assert!(
+        err.contains("--param `contact.ball_ball.rsc` is given twice"),
+        "{err}"
     );
     // a stage by name and by index is one key, and nothing is made before the check
     let fresh = dir.join("fresh");
-    let o = bin()
-        .arg("sweep")
-        .arg(scenario())
-        .args([
-            "--param",
-            "stage.load.until.overlap_above=0.2,0.25",
-            "--param",
-            "stage.0.until.overlap_above=0.3",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&fresh)
-        .output()
-        .expect("csbdem runs");
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = refused(
+        "stage.load.until.overlap_above=0.2,0.25",
+        "stage.0.until.overlap_above=0.3",
+        &fresh,
+    );
     assert!(
-        stderr(&o).contains("--param `stage.0.until.overlap_above` is given twice (as `stage.load.until.overlap_above`)"),
-        "{}",
-        stderr(&o)
+        err.contains(
+            "--param `stage.0.until.overlap_above` is given twice (as `stage.load.until.overlap_above`)"
+        ),
+        "{err}"
     );
     assert!(!fresh.exists(), "no folder for a sweep refused");
 }
