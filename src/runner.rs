@@ -311,6 +311,14 @@ pub fn run_protocol_from(
                 rebuilds_at_start: neighbour_rebuilds(sim),
             };
             if let Err(e) = between(sim, here, &stages) {
+                // stopped before the stage began: it is named, with nothing done
+                sim.world.insert_resource(StoppedStage(StageRecord {
+                    name: st.name.clone(),
+                    steps: 0,
+                    simulated_time_s: 0.0,
+                    wall_seconds: 0.0,
+                    neighbour_rebuilds: 0,
+                }));
                 failure = Some(e);
                 break;
             }

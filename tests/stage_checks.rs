@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use csbdem::components::{BallId, Velocity, WallForce, WallName};
-use csbdem::runner::run_protocol;
+use csbdem::runner::{RunError, RunPosition, StoppedStage, run_protocol, run_protocol_from};
 use csbdem::scenario::{self, TableKind, build};
 use csbdem::systems::output::recorders::Recorders;
 
@@ -318,5 +318,61 @@ until = { steps = 1 }
         report.get("bonding.bonds"),
         Some(1.0),
         "the touching pair only"
+    );
+}
+
+/// A run stopped between two stages (an interruption seen before the next stage begins)
+/// names that stage in `stopped_stage`, with nothing done; before, the summary named none.
+#[test]
+fn a_run_stopped_between_stages_names_the_stage_it_did_not_begin() {
+    let text = platens(
+        0.5,
+        "time_step = 1e-3",
+        r#"
+[[stage]]
+name = "first"
+until = { steps = 3 }
+
+[[stage]]
+name = "second"
+until = { steps = 3 }
+"#,
+    );
+    let s = scenario::parse(&text, "stage_checks.toml", &[]).expect("scenario is valid");
+    let mut sim = build::simulation(&s);
+    // what `run` does on Ctrl-C, at the boundary before stage 2 ("second")
+    let stop_before_second = |_: &mut csbdem::Simulation, at: RunPosition, _: &[_]| {
+        if at.stage == 2 && !at.started {
+            Err(RunError::Interrupted {
+                dir: PathBuf::from("out"),
+                step: 3,
+                stage: "second".into(),
+            })
+        } else {
+            Ok(())
+        }
+    };
+    let (records, failure) = run_protocol_from(
+        &mut sim,
+        &s,
+        "stage_checks.toml",
+        true,
+        RunPosition::default(),
+        &[],
+        stop_before_second,
+        |_, _| Ok(()),
+    );
+    assert!(failure.is_some(), "the run stops");
+    let names: Vec<&str> = records.iter().map(|r| r.name.as_str()).collect();
+    assert_eq!(names, ["specimen", "first"]);
+    let stopped = sim
+        .world
+        .get_resource::<StoppedStage>()
+        .expect("the stage the run stopped before");
+    assert_eq!((stopped.0.name.as_str(), stopped.0.steps), ("second", 0));
+    assert_eq!(
+        sim.steps(),
+        3,
+        "the first stage's steps, none of the second's"
     );
 }
