@@ -424,8 +424,14 @@ fn dispatch(cli: Cli) -> ExitCode {
                     eprintln!("error: {e}");
                     ExitCode::from(INTERRUPTED_EXIT)
                 }
-                Err(e @ runner::RunError::Checkpoint(_)) => {
+                Err(e @ (runner::RunError::Checkpoint(_) | runner::RunError::Refused(_))) => {
                     eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+                Err(e @ runner::RunError::Scenario(_)) => {
+                    // bad input, found once the run had begun
+                    eprintln!("error: {e}");
+                    eprintln!("outputs written so far are in {}", out_dir.display());
                     ExitCode::from(2)
                 }
                 Err(e) => {

@@ -49,8 +49,12 @@ pub struct RunOptions {
 /// Why a run could not complete.
 #[derive(Debug)]
 pub enum RunError {
-    /// The scenario asks for something impossible (names the file and key).
+    /// The scenario asks for something impossible (names the file and key), found once the
+    /// run had begun: at the start of a stage after the first.
     Scenario(ScenarioError),
+    /// The scenario cannot begin (a file it reads, a key the first stage's actions check):
+    /// refused before anything was written, so the output folder is as it was.
+    Refused(ScenarioError),
     /// The simulation went wrong (instability, bad time step); outputs so far are written.
     Unstable(Diagnosis),
     /// A stage's end condition was not met within its step budget.
@@ -82,7 +86,7 @@ pub enum RunError {
 impl std::fmt::Display for RunError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            RunError::Scenario(e) => write!(f, "{e}"),
+            RunError::Scenario(e) | RunError::Refused(e) => write!(f, "{e}"),
             RunError::Unstable(d) => write!(f, "the simulation stopped: {d}"),
             RunError::StageBudget { stage, steps } => write!(
                 f,
@@ -148,34 +152,77 @@ pub fn check_output_folder(dir: &Path, force: bool) -> Result<(), RunError> {
 }
 
 fn pool_and_folder(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
+    let pool = worker_pool(opts)?;
+    create_folder(opts)?;
+    Ok(pool)
+}
+
+/// The run's worker threads.
+fn worker_pool(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(n) = opts.threads {
         builder = builder.num_threads(n);
     }
-    let pool = builder
+    builder
         .build()
-        .map_err(|e| RunError::Io(format!("cannot start worker threads: {e}")))?;
+        .map_err(|e| RunError::Io(format!("cannot start worker threads: {e}")))
+}
+
+/// The temporaries of a write that an earlier process was killed in the middle of
+/// ([`crate::systems::output::atomic::remove_leftovers`]).
+fn remove_leftovers(opts: &RunOptions) -> Result<(), RunError> {
+    crate::systems::output::atomic::remove_leftovers(&opts.out_dir)
+        .map(|_| ())
+        .map_err(|e| {
+            RunError::Io(format!(
+                "cannot remove a leftover temporary file in {}: {e}",
+                opts.out_dir.display()
+            ))
+        })
+}
+
+/// The output folder, made if absent.
+fn create_folder(opts: &RunOptions) -> Result<(), RunError> {
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| {
         RunError::Io(format!(
             "cannot create the output folder {}: {e}",
             opts.out_dir.display()
         ))
-    })?;
-    Ok(pool)
+    })
 }
 
-/// Runs a loaded scenario; returns the summary that was written. A checkpoint left in the
-/// folder by an earlier run is removed once the run is built, so `--resume` never continues
-/// a stale one (and a run that cannot start keeps it), and so are the files an earlier run's
-/// `summary.json` lists ([`earlier_run::remove_earlier_outputs`]): a caller that must keep
-/// a folder's outputs checks it first, as the CLI does with [`check_output_folder`].
+/// Runs a loaded scenario; returns the summary that was written. The simulation is built
+/// and the first stage's actions applied before the output folder is touched: a scenario
+/// that cannot begin (a bad ball file, a ball the first stage names that is not there) is
+/// [`RunError::Refused`] and leaves the folder as it was. Then a checkpoint left in the
+/// folder by an earlier run is removed, so `--resume` never continues a stale one, and so
+/// are the files an earlier run's `summary.json` lists
+/// ([`earlier_run::remove_earlier_outputs`]): a caller that must keep a folder's outputs
+/// checks it first, as the CLI does with [`check_output_folder`].
 pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError> {
-    let pool = pool_and_folder(opts)?;
+    let begun = Instant::now();
+    let pool = worker_pool(opts)?;
     let threads = pool.current_num_threads();
     pool.install(|| {
-        // built first: a scenario that cannot start (a missing sample file) leaves an earlier
-        // run's checkpoint where it was
-        let mut sim = build::simulation_for(loaded).map_err(RunError::Scenario)?;
+        let mut sim = build::simulation_for(loaded).map_err(RunError::Refused)?;
+        // the first stage begins here, as the protocol would begin it, so that its checks
+        // come before anything is removed or written
+        let s = &loaded.scenario;
+        let first = RunPosition {
+            stage: 0,
+            started: !s.stages.is_empty(),
+            steps: 0,
+            start_time: sim.time(),
+            rebuilds_at_start: neighbour_rebuilds(&sim),
+        };
+        if first.started {
+            build::apply_stage_start(&mut sim, s, 0).map_err(|(key, msg)| {
+                let file = loaded.path.display().to_string();
+                RunError::Refused(ScenarioError::new(&file, &key, msg))
+            })?;
+        }
+        create_folder(opts)?;
+        remove_leftovers(opts)?;
         let stale = opts.out_dir.join(checkpoint::FILE_NAME);
         if stale.exists() {
             std::fs::remove_file(&stale)
@@ -194,7 +241,7 @@ pub fn run(loaded: &LoadedScenario, opts: &RunOptions) -> Result<Value, RunError
         if opts.timing {
             sim.add_plugin(StepTimingPlugin);
         }
-        execute(sim, loaded, opts, threads, RunPosition::default(), &[])
+        execute(sim, loaded, opts, threads, first, &[], begun)
     })
 }
 
@@ -208,6 +255,7 @@ pub fn resume(opts: &RunOptions) -> Result<Value, RunError> {
     let pool = pool_and_folder(opts)?;
     let threads = pool.current_num_threads();
     pool.install(|| {
+        remove_leftovers(opts)?;
         let mut empty = loaded.scenario.clone();
         empty.bodies.balls.clear();
         empty.bodies.walls.clear();
@@ -218,7 +266,15 @@ pub fn resume(opts: &RunOptions) -> Result<Value, RunError> {
             // the steps of this process only: a checkpoint does not keep wall times
             sim.add_plugin(StepTimingPlugin);
         }
-        execute(sim, &loaded, opts, threads, ck.position, &ck.stages)
+        execute(
+            sim,
+            &loaded,
+            opts,
+            threads,
+            ck.position,
+            &ck.stages,
+            Instant::now(),
+        )
     })
 }
 
@@ -252,7 +308,9 @@ pub struct StageRecord {
     pub steps: u64,
     /// Simulated time spent, s.
     pub simulated_time_s: f64,
-    /// Wall-clock time spent, s.
+    /// Wall-clock time spent, s, with the stage's start actions (except the first stage's
+    /// in `csbdem run`, applied before the output folder is touched; the run's own
+    /// `wall_seconds` counts them).
     pub wall_seconds: f64,
     /// Neighbour-list rebuilds in the stage: what the Verlet skin costs there, as PFC's and
     /// LAMMPS's neighbour statistics show it.
@@ -395,7 +453,8 @@ fn neighbour_rebuilds(sim: &Simulation) -> u64 {
 }
 
 /// Runs the protocol of `loaded` on `sim` from `from`, with checkpoints and interruption,
-/// writing the outputs at every stage end and when it stops.
+/// writing the outputs at every stage end and when it stops; the summary's wall time counts
+/// from `started`.
 fn execute(
     mut sim: Simulation,
     loaded: &LoadedScenario,
@@ -403,10 +462,10 @@ fn execute(
     threads: usize,
     from: RunPosition,
     done: &[StageRecord],
+    started: Instant,
 ) -> Result<Value, RunError> {
     let s = &loaded.scenario;
     let file = loaded.path.display().to_string();
-    let started = Instant::now();
     let every = s.output.checkpoint_every;
     let ck_path = opts.out_dir.join(checkpoint::FILE_NAME);
     let between = |sim: &mut Simulation, at: RunPosition, stages: &[StageRecord]| {

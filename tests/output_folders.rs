@@ -537,3 +537,86 @@ fn an_interrupted_calibration_keeps_its_evaluations() {
     assert!(csv.lines().count() < 9, "not the whole budget: {csv}");
     assert!(dir.join("calibrated.toml").exists());
 }
+
+/// A forced run whose scenario cannot begin (its first stage names a ball the scene does not
+/// hold) is bad input: exit status 2, and the earlier run's outputs stay, byte for byte.
+/// Before, `--force` removed them first and the run then stopped with status 1.
+#[test]
+fn a_forced_run_that_cannot_begin_keeps_the_earlier_outputs() {
+    let dir = scratch("cannot-begin");
+    let first = bin()
+        .args(["run", "--quiet", "--threads", "1", "--out"])
+        .arg(&dir)
+        .arg(scenario())
+        .output()
+        .expect("csbdem runs");
+    assert!(first.status.success(), "{}", stderr(&first));
+    let before: Vec<(String, Vec<u8>)> = folder_files(&dir);
+    assert!(before.len() >= 2, "{before:?}");
+    let o = bin()
+        .args(["run", "--quiet", "--threads", "1", "--force", "--out"])
+        .arg(&dir)
+        .arg(scenario())
+        .args([
+            "--set",
+            "stage.load.ball_velocity=[{ ball = 7, velocity = [0, 0, 0] }]",
+        ])
+        .output()
+        .expect("csbdem runs");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("stage[0].ball_velocity[0].ball: no ball 7"),
+        "{err}"
+    );
+    assert!(!err.contains("outputs written so far"), "{err}");
+    assert_eq!(
+        folder_files(&dir),
+        before,
+        "the earlier outputs are as they were"
+    );
+}
+
+/// A ball file that cannot be read is bad input found before the run begins: exit status 2,
+/// and no output folder is made.
+#[test]
+fn a_bad_ball_file_is_refused_before_the_folder_is_made() {
+    let dir = scratch("bad-xyzr");
+    std::fs::write(dir.join("b.xyzr"), "0 0 0 0.5\n0 0 1\n").expect("ball file");
+    let file = dir.join("xy.toml");
+    let text = "version = 1\nname = \"xy\"\n[bodies]\ndensity = 1000.0\nxyzr = \"b.xyzr\"\n\
+                [contact.ball_ball]\nmodel = \"linear\"\nkn = 20.0\n[motion]\ntime_step = 0.01\n\
+                [[stage]]\nname = \"a\"\nuntil = { steps = 20 }\n";
+    std::fs::write(&file, text).expect("scenario");
+    let out = dir.join("out");
+    let o = bin()
+        .args(["run", "--quiet", "--out"])
+        .arg(&out)
+        .arg(&file)
+        .output()
+        .expect("csbdem runs");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("bodies.xyzr") && err.contains("line 2"),
+        "{err}"
+    );
+    assert!(
+        !out.exists(),
+        "no folder is made for a run that cannot begin"
+    );
+}
+
+/// The files of a folder with their bytes, sorted by name.
+fn folder_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .expect("folder")
+        .map(|e| {
+            let e = e.expect("entry");
+            let bytes = std::fs::read(e.path()).expect("file");
+            (e.file_name().to_string_lossy().into_owned(), bytes)
+        })
+        .collect();
+    files.sort();
+    files
+}

@@ -387,6 +387,16 @@ impl SampleState {
         if n > u32::MAX as usize {
             return Err(format!("{n} balls, more than rows can address"));
         }
+        let b = &self.balls;
+        for i in 0..n {
+            let (r, m, x) = (b.radius[i].0, b.mass[i].0, b.position[i].0);
+            if !(r.is_finite() && r > 0.0 && m.is_finite() && m > 0.0 && x.is_finite()) {
+                return Err(format!(
+                    "ball {} has radius {r:e} m, mass {m:e} kg and centre {x:?}: a radius and mass must be finite and > 0, a centre finite",
+                    b.id[i].0
+                ));
+            }
+        }
         let c = &self.contacts;
         let m = c.ends.len();
         for (name, len) in [

@@ -257,7 +257,40 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         );
         set_skin_from_balls(&mut sim, s.motion.skin);
     }
+    check_bodies(&mut sim, s, &file)?;
     Ok(sim)
+}
+
+/// A scene that can run: some balls (or a stage that packs them), each of a finite, positive
+/// mass and moment of inertia. A density of 1e308 kg/m^3 made infinite masses that ran to
+/// the end with a kinetic energy of `null`; a scene without balls ran its steps at a time
+/// step of 0 s.
+fn check_bodies(sim: &mut Simulation, s: &Scenario, file: &str) -> Result<(), ScenarioError> {
+    let packs = s.stages.iter().any(|st| st.pack.is_some());
+    if sim.ball_count() == 0 && !packs {
+        return Err(ScenarioError::new(
+            file,
+            "bodies",
+            "the scene holds no balls: give `bodies.balls`, `bodies.xyzr` or `bodies.sample`, or a stage with `pack`",
+        ));
+    }
+    let mut q = sim
+        .world
+        .query_filtered::<(&BallId, &Mass, &MomentOfInertia), With<Ball>>();
+    for (id, m, i) in q.iter(&sim.world) {
+        let fine = |x: f64| x.is_finite() && x > 0.0;
+        if !(fine(m.0) && fine(i.0)) {
+            return Err(ScenarioError::new(
+                file,
+                "bodies.density",
+                format!(
+                    "ball {} would have a mass of {:e} kg and a moment of inertia of {:e} kg m^2: a density and radius whose mass is finite and > 0",
+                    id.0, m.0, i.0
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Puts `motion`'s time-step rule, local damping and density scaling on a restored

@@ -15,8 +15,17 @@ fn finite(key: &str, v: f64) -> Result<f64, Failure> {
 
 fn positive(key: &str, v: f64) -> Result<f64, Failure> {
     finite(key, v)?;
-    if v > 0.0 {
+    if v >= f64::MIN_POSITIVE {
         Ok(v)
+    } else if v > 0.0 {
+        // a subnormal: a time step of 1e-320 s moves nothing and runs to the step budget
+        Err((
+            key.into(),
+            format!(
+                "{v:e} is below the smallest normal number ({:e}): give a value of physical size",
+                f64::MIN_POSITIVE
+            ),
+        ))
     } else {
         Err((key.into(), format!("{v} must be > 0")))
     }
@@ -629,6 +638,16 @@ fn stage(st: &Stage, index: usize, k: &str, s: &Scenario) -> Result<(), Failure>
                 "candidates, grow_steps and grow_increments must be >= 1".into(),
             ));
         }
+        if p.candidates > MAX_CANDIDATES {
+            // each ball's placement tries them all, before any step (and any Ctrl-C) is seen
+            return Err((
+                format!("{kk}.candidates"),
+                format!(
+                    "{} is above the allowed {MAX_CANDIDATES}: give 1 to {MAX_CANDIDATES} (default 8)",
+                    p.candidates
+                ),
+            ));
+        }
         if s.bodies.density.is_none() {
             return Err((
                 "bodies.density".into(),
@@ -722,6 +741,12 @@ fn stage(st: &Stage, index: usize, k: &str, s: &Scenario) -> Result<(), Failure>
                 ),
             ));
         }
+        if u.steps == Some(0) {
+            return Err((
+                format!("{k}.until.steps"),
+                "must be >= 1 (0 steps end the stage at once; leave `until` out for a stage of actions alone)".into(),
+            ));
+        }
         if let Some(n) = u.cycles {
             servo_cycles(st, k, n)?;
         }
@@ -771,6 +796,10 @@ fn stage(st: &Stage, index: usize, k: &str, s: &Scenario) -> Result<(), Failure>
     }
     Ok(())
 }
+
+/// The most placement candidates a packed ball may try: far more than a packing gains from
+/// (the least overlapping of 8 is the default), so that a typo does not stall the packing.
+const MAX_CANDIDATES: u32 = 1000;
 
 /// The most balls a packing may make: far above any sample this machine holds (about 4 KB
 /// a ball), so that a unit slip in `box_edge` is refused, not a memory exhaustion.
