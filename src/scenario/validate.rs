@@ -704,8 +704,8 @@ fn stage(st: &Stage, index: usize, k: &str, s: &Scenario) -> Result<(), Failure>
             return Err((
                 format!("{k}.record[{i}].table"),
                 format!(
-                    "{:?} is recorded already by record[{j}]: one entry a table",
-                    r.table
+                    "`{}` is recorded already by record[{j}]: one entry a table",
+                    r.table.file_stem()
                 ),
             ));
         }
