@@ -113,7 +113,10 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
         vector(&format!("{k}.velocity"), w.velocity)?;
         let n = glam::DVec3::from_array(w.normal).length();
         if n == 0.0 {
-            return Err((format!("{k}.normal"), "must not be the zero vector".into()));
+            return Err((
+                format!("{k}.normal"),
+                "has a length of 0 (or one too small to compute): give a normal of moderate size (it is normalised)".into(),
+            ));
         }
         if !n.is_finite() {
             return Err((
@@ -161,6 +164,23 @@ pub fn validate(s: &Scenario) -> Result<(), Failure> {
     let mut stage_names = std::collections::BTreeSet::new();
     for (i, st) in s.stages.iter().enumerate() {
         let k = format!("stage[{i}]");
+        if st.name.trim().is_empty() {
+            return Err((
+                format!("{k}.name"),
+                "is empty: `--set stage.<name>...`, messages and summary.json refer to a stage by its name".into(),
+            ));
+        }
+        if let Some(j) = s.stages[..i]
+            .iter()
+            .position(|o| o.save_sample.is_some() && o.save_sample == st.save_sample)
+        {
+            return Err((
+                format!("{k}.save_sample"),
+                format!(
+                    "stage[{j}] saves its sample to this file too, and the later would overwrite it: give another name"
+                ),
+            ));
+        }
         if !stage_names.insert(st.name.clone()) {
             return Err((
                 format!("{k}.name"),
@@ -249,6 +269,12 @@ fn walls_by_stage(s: &Scenario) -> Result<(), Failure> {
         }
         for (j, name) in st.remove_walls.iter().enumerate() {
             let Some(at) = present.iter().position(|w| w == name) else {
+                if st.remove_walls[..j].contains(name) {
+                    return Err((
+                        format!("{k}.remove_walls[{j}]"),
+                        format!("`{name}` is listed twice: remove a wall once"),
+                    ));
+                }
                 return Err((format!("{k}.remove_walls[{j}]"), unknown(&present, name)));
             };
             present.remove(at);
@@ -546,6 +572,16 @@ fn motion(m: &Motion) -> Result<(), Failure> {
     }
     vector("motion.gravity", m.gravity)?;
     positive("motion.skin", m.skin)?;
+    if m.skin > MAX_SKIN {
+        // a skin of many radii lists nearly every pair of balls: correct, and very slow
+        return Err((
+            "motion.skin".into(),
+            format!(
+                "{} is above the allowed {MAX_SKIN} (in mean ball radii; the default is 0.2)",
+                m.skin
+            ),
+        ));
+    }
     in_range("motion.density_scaling", m.density_scaling, 1.0, 1e6, false)?;
     if m.measure_every == 0 {
         return Err(("motion.measure_every".into(), "must be >= 1".into()));
@@ -796,6 +832,11 @@ fn stage(st: &Stage, index: usize, k: &str, s: &Scenario) -> Result<(), Failure>
     }
     Ok(())
 }
+
+/// The largest Verlet skin, in mean ball radii: over twelve times the largest that the speed
+/// figures tried (0.4, docs/performance.md "Verlet skin"), where the lists already hold far
+/// more pairs than touch.
+const MAX_SKIN: f64 = 5.0;
 
 /// The most placement candidates a packed ball may try: far more than a packing gains from
 /// (the least overlapping of 8 is the default), so that a typo does not stall the packing.
