@@ -491,3 +491,44 @@ until = { steps = 10 }
     assert_eq!(ts.critical, saved.critical);
     assert_eq!(ts.dt, 0.5 * saved.critical);
 }
+
+/// A scenario started from a sample keeps the sample's Verlet skin unless it states one.
+/// Before, it took the skin from the sample's grown radii, where the packing that saved it
+/// had taken the radii it began with: the continuation listed other pairs, and the automatic
+/// step that follows them took another path (E 103.66 against 103.72 MPa in a review's run).
+#[test]
+fn a_scenario_from_a_sample_keeps_its_skin_unless_it_states_one() {
+    use csbdem::scenario::{self, build};
+    use csbdem::systems::broadphase::NeighborSettings;
+    let dir = scratch("skin");
+    let mut original = settling_box();
+    original.step_n(20).unwrap();
+    sample::save(&mut original, &dir.join("s.csbs")).unwrap();
+    let saved = original.world.resource::<NeighborSettings>().skin;
+    let text = "version = 1\n[bodies]\nsample = \"s.csbs\"\n\
+                [contact.ball_ball]\nmodel = \"linear\"\nkn = 1000.0\n\
+                [contact.ball_wall]\nmodel = \"linear\"\nkn = 1000.0\n\
+                [[stage]]\nname = \"a\"\nuntil = { steps = 1 }\n";
+    let file = dir.join("from_sample.toml");
+    std::fs::write(&file, text).unwrap();
+    let skin_of = |overrides: &[String]| {
+        let loaded = scenario::load(&file, overrides).expect("the scenario is valid");
+        let sim = build::simulation_for(&loaded).expect("built");
+        sim.world.resource::<NeighborSettings>().skin
+    };
+    assert_eq!(skin_of(&[]).to_bits(), saved.to_bits(), "the sample's skin");
+    // stated: that many mean radii of the sample's balls
+    let radii: Vec<f64> = original
+        .world
+        .query::<&Radius>()
+        .iter(&original.world)
+        .map(|r| r.0)
+        .collect();
+    let mean = radii.iter().sum::<f64>() / radii.len() as f64;
+    let stated = skin_of(&["motion.skin=0.3".to_string()]);
+    assert!((stated - 0.3 * mean).abs() < 1e-12 * mean, "{stated}");
+    assert!(
+        (saved - 0.3 * mean).abs() > 0.1 * mean,
+        "the scene's own skin ({saved}) is another"
+    );
+}

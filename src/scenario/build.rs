@@ -155,7 +155,7 @@ pub fn simulation(s: &Scenario) -> Simulation {
     };
     sim.add_plugin(DemPlugins {
         models,
-        skin: s.motion.skin * mean_radius,
+        skin: s.motion.skin_factor() * mean_radius,
         rotation: rotation_anywhere(s),
         measure_every: s.motion.measure_every,
     });
@@ -228,7 +228,11 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
         apply_motion(&mut sim, &s.motion, 1.0);
         // gravity stays the sample's: it was divided by the density scaling that the sample's
         // masses still carry, which the file does not record
-        set_skin_from_balls(&mut sim, s.motion.skin);
+        // the sample's skin (from the radii the packing began with) unless one is stated:
+        // with the sample's, the continuation is the run that saved it, bit for bit
+        if let Some(skin) = s.motion.skin {
+            set_skin_from_balls(&mut sim, skin);
+        }
     } else if let Some(rel) = &s.bodies.xyzr {
         let path = base.join(rel);
         let balls = crate::sample::read_xyzr(&path)
@@ -255,7 +259,7 @@ pub fn simulation_for(loaded: &LoadedScenario) -> Result<Simulation, ScenarioErr
                     motion: BallMotion::Free,
                 }),
         );
-        set_skin_from_balls(&mut sim, s.motion.skin);
+        set_skin_from_balls(&mut sim, s.motion.skin_factor());
     }
     check_bodies(&mut sim, s, &file)?;
     Ok(sim)
@@ -401,7 +405,7 @@ pub fn apply_stage_start(
     if let Some(p) = &st.pack {
         let spec = p.spec(s.motion.inertial_density(s.bodies.density.unwrap_or(1.0)));
         let n = start_packing(sim, &spec);
-        set_skin_from_balls(sim, s.motion.skin);
+        set_skin_from_balls(sim, s.motion.skin_factor());
         let mut report = sim.world.resource_mut::<Report>();
         report.set("packing.expected_balls", expected_ball_count(&spec).round());
         report.set("packing.balls", n as f64);

@@ -248,9 +248,11 @@ pub struct Motion {
     /// Ball rotation: `"auto"` (when any contact has shear), `"on"`, `"off"`.
     #[serde(default)]
     pub rotation: RotationEntry,
-    /// Neighbour skin as a fraction of the mean ball radius.
-    #[serde(default = "default_skin")]
-    pub skin: f64,
+    /// Neighbour skin as a fraction of the mean ball radius ([`Motion::skin_factor`]; 0.2
+    /// when not stated). A scenario started from a sample keeps the sample's skin unless it
+    /// states one, so that the continuation is the run that saved it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub skin: Option<f64>,
     /// When the neighbour list is rebuilt: `"half_skin"` (the default) or `"pair_bound"`.
     #[serde(default)]
     pub neighbour_check: NeighborCheck,
@@ -288,8 +290,14 @@ fn default_time_step() -> TimeStepEntry {
 fn default_safety() -> f64 {
     0.8
 }
-fn default_skin() -> f64 {
-    0.2
+/// The skin factor when a scenario states none.
+pub const DEFAULT_SKIN: f64 = 0.2;
+
+impl Motion {
+    /// The skin as a fraction of the mean ball radius: the stated one, or [`DEFAULT_SKIN`].
+    pub fn skin_factor(&self) -> f64 {
+        self.skin.unwrap_or(DEFAULT_SKIN)
+    }
 }
 fn default_measure_every() -> u64 {
     50
@@ -303,7 +311,7 @@ impl Default for Motion {
             safety: default_safety(),
             gravity: [0.0; 3],
             rotation: RotationEntry::Auto,
-            skin: default_skin(),
+            skin: None,
             neighbour_check: NeighborCheck::default(),
             measure_every: default_measure_every(),
             density_scaling: default_density_scaling(),

@@ -571,14 +571,14 @@ fn motion(m: &Motion) -> Result<(), Failure> {
         ));
     }
     vector("motion.gravity", m.gravity)?;
-    positive("motion.skin", m.skin)?;
-    if m.skin > MAX_SKIN {
+    let skin = m.skin_factor();
+    positive("motion.skin", skin)?;
+    if skin > MAX_SKIN {
         // a skin of many radii lists nearly every pair of balls: correct, and very slow
         return Err((
             "motion.skin".into(),
             format!(
-                "{} is above the allowed {MAX_SKIN} (in mean ball radii; the default is 0.2)",
-                m.skin
+                "{skin} is above the allowed {MAX_SKIN} (in mean ball radii; the default is 0.2)"
             ),
         ));
     }
