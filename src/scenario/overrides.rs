@@ -20,7 +20,8 @@ pub fn apply(root: &mut toml::Table, assignment: &str) -> Result<(), (String, St
         return Err((path.to_string(), "empty segment in the key path".into()));
     }
     let mut node = toml::Value::Table(std::mem::take(root));
-    let result = set(&mut node, &segments, parse_value(raw.trim()), 0);
+    let value = parse_value(raw.trim()).map_err(|e| (path.to_string(), e))?;
+    let result = set(&mut node, &segments, value, 0);
     if let toml::Value::Table(t) = node {
         *root = t;
     }
@@ -109,19 +110,59 @@ fn set(
     }
 }
 
-fn parse_value(raw: &str) -> toml::Value {
+/// The value of an override: TOML, or else a bare string, except where it was meant as
+/// TOML (a table, an array, a quoted string or a number) and does not parse: then the error
+/// says so, where it used to become a string that the scenario's check called "invalid
+/// type: string".
+fn parse_value(raw: &str) -> Result<toml::Value, String> {
     let doc = format!("v = {raw}");
     match doc.parse::<toml::Table>() {
-        Ok(mut t) => t
+        Ok(mut t) => Ok(t
             .remove("v")
-            .unwrap_or(toml::Value::String(raw.to_string())),
-        Err(_) => toml::Value::String(raw.to_string()),
+            .unwrap_or(toml::Value::String(raw.to_string()))),
+        Err(e) => {
+            let numeric = !raw.is_empty()
+                && raw.starts_with(|c: char| c.is_ascii_digit() || c == '+' || c == '-')
+                && raw
+                    .chars()
+                    .all(|c| c.is_ascii_digit() || matches!(c, '.' | 'e' | 'E' | '+' | '-' | '_'));
+            let meant_as_toml = raw.starts_with(['{', '[', '"', '\'']) || numeric;
+            if meant_as_toml {
+                let why = e.message().trim().to_string();
+                Err(match numeric {
+                    true => format!(
+                        "--set value `{raw}` is not a number TOML holds ({why}; integers go up to 9223372036854775807)"
+                    ),
+                    false => format!("--set value `{raw}` is not a TOML value ({why})"),
+                })
+            } else {
+                Ok(toml::Value::String(raw.to_string()))
+            }
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A value meant as TOML that does not parse is an error that says so; other words are
+    /// strings.
+    #[test]
+    fn a_value_meant_as_toml_must_parse() {
+        let mut t: toml::Table = "name = \"a\"\n".parse().unwrap();
+        let (key, msg) = apply(&mut t, "motion.measure_every=18446744073709551616").unwrap_err();
+        assert_eq!(key, "motion.measure_every");
+        assert!(msg.contains("is not a number TOML holds"), "{msg}");
+        let (key, msg) = apply(&mut t, "stage.until={steps=").unwrap_err();
+        assert_eq!(key, "stage.until");
+        assert!(msg.contains("`{steps=` is not a TOML value"), "{msg}");
+        assert!(apply(&mut t, "name=2024-run").is_ok());
+        assert_eq!(t["name"].as_str(), Some("2024-run"));
+        assert!(apply(&mut t, "motion.time_step=auto").is_ok());
+        assert!(apply(&mut t, "seed=-3").is_ok());
+        assert_eq!(t["seed"].as_integer(), Some(-3));
+    }
 
     /// A stage named or numbered is one key; names of nothing stay as written.
     #[test]
