@@ -428,16 +428,14 @@ fn dispatch(cli: Cli) -> ExitCode {
                     eprintln!("error: {e}");
                     ExitCode::from(2)
                 }
-                Err(e @ runner::RunError::Scenario(_)) => {
-                    // bad input, found once the run had begun
-                    eprintln!("error: {e}");
-                    eprintln!("outputs written so far are in {}", out_dir.display());
-                    ExitCode::from(2)
-                }
                 Err(e) => {
                     eprintln!("error: {e}");
                     eprintln!("outputs written so far are in {}", out_dir.display());
-                    ExitCode::FAILURE
+                    // bad input found once the run had begun is bad input all the same
+                    match e {
+                        runner::RunError::Scenario(_) => ExitCode::from(2),
+                        _ => ExitCode::FAILURE,
+                    }
                 }
             }
         }

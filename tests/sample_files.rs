@@ -456,32 +456,35 @@ fn the_33k_packing_saves_loads_and_restores() {
     assert_eq!(fingerprint(&mut resumed), fingerprint(&mut sim));
 }
 
+/// The settling box after `steps` steps, saved as `settling.csbs` in a fresh folder `name`,
+/// and a scenario `from_sample.toml` there that starts from it with `motion` (TOML text) and
+/// one short stage.
+fn sample_and_scenario(name: &str, steps: u64, motion: &str) -> (Simulation, PathBuf) {
+    let dir = scratch(name);
+    let mut original = settling_box();
+    original.step_n(steps).unwrap();
+    sample::save(&mut original, &dir.join("settling.csbs")).unwrap();
+    let text = format!(
+        "version = 1\n[bodies]\nsample = \"settling.csbs\"\n\
+         [contact.ball_ball]\nmodel = \"linear\"\nkn = 1.0e4\n\
+         [contact.ball_wall]\nmodel = \"linear\"\nkn = 1.0e4\n{motion}\
+         [[stage]]\nname = \"go\"\nuntil = {{ steps = 10 }}\n"
+    );
+    let file = dir.join("from_sample.toml");
+    std::fs::write(&file, text).unwrap();
+    (original, file)
+}
+
 #[test]
 fn a_scenario_started_from_a_sample_keeps_its_own_step_rule_and_damping() {
-    let dir = scratch("scenario_motion");
-    let mut original = settling_box();
-    original.step_n(50).unwrap();
-    sample::save(&mut original, &dir.join("settling.csbs")).unwrap();
+    let (original, file) = sample_and_scenario(
+        "scenario_motion",
+        50,
+        "[motion]\nlocal_damping = 0.45\nsafety = 0.5\n",
+    );
     let saved = *original.world.resource::<TimeStep>();
     let saved_damping = original.world.resource::<LocalDamping>().0;
-    std::fs::write(
-        dir.join("from_sample.toml"),
-        r#"version = 1
-[bodies]
-sample = "settling.csbs"
-[contact.ball_ball]
-model = "linear"
-kn = 1.0e4
-[motion]
-local_damping = 0.45
-safety = 0.5
-[[stage]]
-name = "go"
-until = { steps = 10 }
-"#,
-    )
-    .unwrap();
-    let loaded = csbdem::scenario::load(&dir.join("from_sample.toml"), &[]).unwrap();
+    let loaded = csbdem::scenario::load(&file, &[]).unwrap();
     let sim = csbdem::scenario::build::simulation_for(&loaded).unwrap();
     assert_ne!(saved_damping, 0.45);
     assert_eq!(sim.world.resource::<LocalDamping>().0, 0.45);
@@ -500,17 +503,8 @@ until = { steps = 10 }
 fn a_scenario_from_a_sample_keeps_its_skin_unless_it_states_one() {
     use csbdem::scenario::{self, build};
     use csbdem::systems::broadphase::NeighborSettings;
-    let dir = scratch("skin");
-    let mut original = settling_box();
-    original.step_n(20).unwrap();
-    sample::save(&mut original, &dir.join("s.csbs")).unwrap();
+    let (mut original, file) = sample_and_scenario("skin", 20, "");
     let saved = original.world.resource::<NeighborSettings>().skin;
-    let text = "version = 1\n[bodies]\nsample = \"s.csbs\"\n\
-                [contact.ball_ball]\nmodel = \"linear\"\nkn = 1000.0\n\
-                [contact.ball_wall]\nmodel = \"linear\"\nkn = 1000.0\n\
-                [[stage]]\nname = \"a\"\nuntil = { steps = 1 }\n";
-    let file = dir.join("from_sample.toml");
-    std::fs::write(&file, text).unwrap();
     let skin_of = |overrides: &[String]| {
         let loaded = scenario::load(&file, overrides).expect("the scenario is valid");
         let sim = build::simulation_for(&loaded).expect("built");

@@ -121,8 +121,7 @@ fn parse_value(raw: &str) -> Result<toml::Value, String> {
             .remove("v")
             .unwrap_or(toml::Value::String(raw.to_string()))),
         Err(e) => {
-            let numeric = !raw.is_empty()
-                && raw.starts_with(|c: char| c.is_ascii_digit() || c == '+' || c == '-')
+            let numeric = raw.starts_with(|c: char| c.is_ascii_digit() || c == '+' || c == '-')
                 && raw
                     .chars()
                     .all(|c| c.is_ascii_digit() || matches!(c, '.' | 'e' | 'E' | '+' | '-' | '_'));
