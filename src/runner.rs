@@ -83,6 +83,17 @@ pub enum RunError {
     Checkpoint(String),
 }
 
+impl RunError {
+    /// Whether the run stopped before it made, cleared or wrote anything in its output
+    /// folder: a scenario refused before it began, or a folder it would not use.
+    pub fn left_folder_as_it_was(&self) -> bool {
+        matches!(
+            self,
+            RunError::Refused(_) | RunError::OutputExists(_) | RunError::OutputNotFolder(_)
+        )
+    }
+}
+
 impl std::fmt::Display for RunError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

@@ -141,6 +141,9 @@ pub struct PointResult {
     pub point: Point,
     /// Its summary, or the error that stopped it.
     pub outcome: Result<Value, String>,
+    /// Whether the point's run wrote into its folder: not for a point that was not run or
+    /// that its run refused before it began, so that `sweep.csv` names no folder for it.
+    pub wrote_folder: bool,
 }
 
 /// Every point of the grid, loaded and checked: a key swept twice (under two spellings) or a
@@ -204,18 +207,22 @@ pub fn run(
                     };
                     // after Ctrl-C or SIGTERM the running points write their checkpoints;
                     // the others are not started, and sweep.csv says so
-                    let outcome = if runner::interrupt_requested() {
-                        Err("not run: the sweep was interrupted".to_string())
+                    let (outcome, wrote_folder) = if runner::interrupt_requested() {
+                        (Err("not run: the sweep was interrupted".to_string()), false)
                     } else {
                         if !quiet {
                             eprintln!("sweep: point {i} {:?}", points[i].assignments);
                         }
-                        runner::run(&loaded[i], &opts).map_err(|e| e.to_string())
+                        match runner::run(&loaded[i], &opts) {
+                            Ok(summary) => (Ok(summary), true),
+                            Err(e) => (Err(e.to_string()), !e.left_folder_as_it_was()),
+                        }
                     };
                     if let Ok(mut r) = results.lock() {
                         r[i] = Some(PointResult {
                             point: points[i].clone(),
                             outcome,
+                            wrote_folder,
                         });
                     }
                 }
@@ -270,7 +277,9 @@ pub fn write_outputs(out: &Path, params: &[Param], results: &[PointResult]) -> s
             )),
             Err(e) => csv.push_str(&format!(",,,,,false,{},", csv_field(e))),
         }
-        csv.push_str(&csv_field(&r.point.dir.display().to_string()));
+        if r.wrote_folder {
+            csv.push_str(&csv_field(&r.point.dir.display().to_string()));
+        }
         csv.push('\n');
         // only a completed point's curve: a failed or interrupted one is partial, or stale
         let curve = r

@@ -105,6 +105,63 @@ fn a_run_that_cannot_start_keeps_the_folder_s_checkpoint() {
     assert!(checkpoint.exists(), "the checkpoint is kept");
 }
 
+/// A point that its run refused before it began (its ball file has a bad line) makes no
+/// folder, and `sweep.csv` names none for it, only its failure; the other point runs and is
+/// named with its folder.
+#[test]
+fn a_sweep_point_refused_before_it_began_names_no_folder() {
+    let dir = scratch("sweep-refused");
+    std::fs::write(dir.join("good.xyzr"), "0 0 0 0.5\n0 0 1.2 0.5\n").expect("ball file");
+    std::fs::write(dir.join("bad.xyzr"), "0 0 0 0.5\n0 0 1\n").expect("ball file");
+    let file = dir.join("xy.toml");
+    let text = "version = 1\nname = \"xy\"\n[bodies]\ndensity = 1000.0\nxyzr = \"good.xyzr\"\n\
+                [contact.ball_ball]\nmodel = \"linear\"\nkn = 20.0\n[motion]\ntime_step = 0.01\n\
+                [[stage]]\nname = \"a\"\nuntil = { steps = 20 }\n";
+    std::fs::write(&file, text).expect("scenario");
+    let out = dir.join("out");
+    let o = bin()
+        .arg("sweep")
+        .arg(&file)
+        .args([
+            "--param",
+            "bodies.xyzr=\"good.xyzr\",\"bad.xyzr\"",
+            "--jobs",
+            "1",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("csbdem runs");
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).expect("sweep.csv");
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        rows.len(),
+        3,
+        "a header and both points: {csv}\n{}",
+        stderr(&o)
+    );
+    let folders: Vec<PathBuf> = std::fs::read_dir(&out)
+        .expect("the folder")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    assert_eq!(
+        folders.len(),
+        1,
+        "only the point that ran has a folder: {folders:?}"
+    );
+    let ran = folders[0].display().to_string();
+    assert!(
+        rows[1].contains(",true,,") && rows[1].ends_with(&ran),
+        "the point that ran names its folder: {csv}"
+    );
+    assert!(
+        rows[2].contains(",false,") && rows[2].contains("line 2") && rows[2].ends_with(','),
+        "the refused point gives its failure and no folder: {csv}"
+    );
+}
+
 /// `--param` with a key given twice is bad input: only the last values would run, while
 /// `sweep.csv` reported the first.
 #[test]
