@@ -190,7 +190,7 @@ fn report(r: &mut Report, a: &CycleAnalysis) {
 }
 
 /// `cycles.csv`: `cycle,residual_strain,residual_strain_increment,loading_modulus_pa,
-/// unloading_modulus_pa` (a modulus that could not be fitted is NaN).
+/// unloading_modulus_pa` (a modulus that could not be fitted is NaN, an empty field in the CSV).
 pub fn cycles_table(cycles: &[Cycle]) -> Table {
     let mut t = Table::new(&[
         "cycle",

@@ -50,7 +50,10 @@ impl Table {
     }
 
     /// CSV text: a header line and one line per row, numbers in shortest round-trip form,
-    /// counts and indices ([`COUNT_COLUMNS`]) as integers.
+    /// counts and indices ([`COUNT_COLUMNS`]) as integers. A value that does not apply (NaN
+    /// in the table: the servo target outside servo stages, a modulus that could not be
+    /// fitted) is an empty field, CSV's missing value: no output holds `NaN`, which would
+    /// read as a run gone wrong (the watchdog stops those).
     pub fn to_csv(&self) -> String {
         let mut s = self.columns.join(",");
         s.push('\n');
@@ -63,6 +66,9 @@ impl Table {
             for (i, v) in r.iter().enumerate() {
                 if i > 0 {
                     s.push(',');
+                }
+                if v.is_nan() {
+                    continue;
                 }
                 // a count is a whole number well inside f64's exact integers
                 if counts.get(i) == Some(&true) && v.fract() == 0.0 && v.abs() < 9.0e15 {
@@ -258,7 +264,7 @@ fn stress_strain_row(world: &mut World, time: f64) -> Option<Vec<f64>> {
 }
 
 /// Columns of the stress-strain table; `target_stress_pa` is the servo's target in the
-/// step (NaN when no servo drives a platen).
+/// step (NaN in the table, an empty field in the CSV, when no servo drives a platen).
 pub const STRESS_STRAIN_COLUMNS: [&str; 11] = [
     "strain",
     "stress_pa",
@@ -335,8 +341,9 @@ mod tests {
         assert_eq!(csv_field("\"a\""), "\"\"\"a\"\"\"");
     }
 
-    /// Counts are written as integers, every other column in round-trip form, and a count
-    /// that is not a whole number (none should be) keeps its digits.
+    /// Counts are written as integers, every other column in round-trip form, a count
+    /// that is not a whole number (none should be) keeps its digits, and a value that does
+    /// not apply (NaN) is an empty field.
     #[test]
     fn counts_are_written_as_integers() {
         let mut t = Table::new(&["step", "strain", "contacts", "target_stress_pa"]);
@@ -344,7 +351,7 @@ mod tests {
         t.rows.push(vec![200.0, 1.0, 2.5, 3.0]);
         assert_eq!(
             t.to_csv(),
-            "step,strain,contacts,target_stress_pa\n100,0.5,15567,NaN\n200,1.0,2.5,3.0\n"
+            "step,strain,contacts,target_stress_pa\n100,0.5,15567,\n200,1.0,2.5,3.0\n"
         );
     }
 }
