@@ -186,8 +186,10 @@ fn packing_is_seeded_and_thread_count_independent() {
     assert_ne!(a, c, "another seed, another sample");
 }
 
-/// uniaxial_small.toml from the `release` stage on, started from the shared packed sample.
-fn uniaxial(overrides: &[&str]) -> (Vec<f64>, Vec<f64>, Vec<f64>, Report) {
+/// uniaxial_small.toml from the `release` stage on, started from the shared packed sample:
+/// its curve, yielded contacts and report, and the inertial number the uniaxial figures give
+/// when the scenario states no density, as one that starts from a sample file does.
+fn uniaxial(overrides: &[&str]) -> (Vec<f64>, Vec<f64>, Vec<f64>, Report, Option<f64>) {
     let mut s = scenario_file("uniaxial_small.toml", overrides);
     let from = s.stages.iter().position(|st| st.name == "release").unwrap();
     let bond = s.stages[from - 1].contact.clone();
@@ -210,22 +212,45 @@ fn uniaxial(overrides: &[&str]) -> (Vec<f64>, Vec<f64>, Vec<f64>, Report) {
     let (_, failure) = run_protocol(&mut sim, &s, "uniaxial_small.toml", true, |_, _| Ok(()));
     assert!(failure.is_none(), "{failure:?}");
     let t = sim.world.resource::<Recorders>().tables[&TableKind::StressStrain].clone();
+    let report = sim.world.resource::<Report>().clone();
+    let mut unstated = s.clone();
+    unstated.bodies.density = None;
+    sim.world
+        .resource_mut::<Report>()
+        .values
+        .remove("inertial_number");
+    build::analyse_uniaxial(&mut sim, &unstated);
+    let from_masses = sim.world.resource::<Report>().get("inertial_number");
     (
         t.column("strain").unwrap(),
         t.column("stress_pa").unwrap(),
         t.column("yielded_contacts").unwrap(),
-        sim.world.resource::<Report>().clone(),
+        report,
+        from_masses,
     )
 }
 
 #[test]
 fn uniaxial_has_a_linear_stage_without_yield_then_a_plateau() {
-    let (strain, stress, yielded, report) = uniaxial(&["stage.load.until.strain=0.14"]);
+    let (strain, stress, yielded, report, from_masses) =
+        uniaxial(&["stage.load.until.strain=0.14"]);
     let e = report.get("elastic_modulus_pa").expect("E measured");
     let ys = report.get("yield_strength_pa").expect("yield measured");
     let ye = report.get("yield_strain").unwrap();
     assert!(e > 3e7 && e < 3e8, "E {e}");
     assert!(ys > 1e6 && ys < 2e7, "yield {ys}");
+    // the loading's inertial number, also when the density comes from the balls' masses (a
+    // scenario started from a sample states none): the masses were made with that density
+    let inertial = report.get("inertial_number").expect("inertial number");
+    assert!(
+        inertial > 0.0 && inertial < 1e-2,
+        "inertial number {inertial}"
+    );
+    let from_masses = from_masses.expect("an inertial number without a stated density");
+    assert!(
+        ((from_masses - inertial) / inertial).abs() < 1e-12,
+        "{from_masses} from the masses, {inertial} from the density"
+    );
     // no yielded contacts in the linear stage: none while the stress is below half the
     // yield strength, and under 1% of the bonds up to the end of linearity
     let contacts = report
@@ -267,7 +292,7 @@ fn uniaxial_has_a_linear_stage_without_yield_then_a_plateau() {
 fn rsc_orders_the_post_yield_slope() {
     let slope = |rsc: &str| {
         let over = format!("stage.bond.contact.ball_ball.rsc={rsc}");
-        let (strain, stress, _, report) = uniaxial(&[&over, "stage.load.until.strain=0.13"]);
+        let (strain, stress, _, report, _) = uniaxial(&[&over, "stage.load.until.strain=0.13"]);
         let ye = report.get("yield_strain").unwrap_or(0.06);
         let at = |x: f64| stress[strain.iter().position(|e| *e >= x).unwrap()];
         (at(ye + 0.06) - at(ye + 0.01)) / 0.05

@@ -542,13 +542,24 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
                 .find(|(id, _, _)| **id == sp.top)
                 .map(|(_, p, v)| (v.0.dot(p.normal).abs(), sp.initial_height))
         });
-    let mean_d = {
-        let mut q = sim.world.query_filtered::<&Radius, With<Ball>>();
-        let (sum, n) = q
-            .iter(&sim.world)
-            .fold((0.0, 0usize), |(a, n), r| (a + r.0, n + 1));
-        if n > 0 { 2.0 * sum / n as f64 } else { 0.0 }
+    let (mean_d, ball_density) = {
+        let mut q = sim.world.query_filtered::<(&Radius, &Mass), With<Ball>>();
+        let (sum, mass, volume, n) =
+            q.iter(&sim.world)
+                .fold((0.0, 0.0, 0.0, 0usize), |(a, m, v, n), (r, mass)| {
+                    let volume = 4.0 / 3.0 * std::f64::consts::PI * r.0.powi(3);
+                    (a + r.0, m + mass.0, v + volume, n + 1)
+                });
+        let mean_d = if n > 0 { 2.0 * sum / n as f64 } else { 0.0 };
+        (mean_d, (volume > 0.0).then(|| mass / volume))
     };
+    // the density the balls' masses were made with: the scenario's, or, for balls from a
+    // sample (whose scenario states none), their masses over their volumes
+    let inertial_density = s
+        .bodies
+        .density
+        .map(|d| s.motion.inertial_density(d))
+        .or(ball_density);
     let mut report = sim.world.resource_mut::<Report>();
     if let Some(r) = &result {
         report.set("elastic_modulus_pa", r.elastic_modulus_pa);
@@ -567,10 +578,7 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
                 .map(serde_json::Value::from)
                 .unwrap_or(serde_json::Value::Null),
         );
-        if let (Some((v, h)), Some(rho)) = (
-            speed,
-            s.bodies.density.map(|d| s.motion.inertial_density(d)),
-        ) {
+        if let (Some((v, h)), Some(rho)) = (speed, inertial_density) {
             let rate = v / h;
             report.set("platen_speed_m_per_s", v);
             report.set("strain_rate_per_s", rate);
