@@ -111,13 +111,8 @@ fn a_run_that_cannot_start_keeps_the_folder_s_checkpoint() {
 #[test]
 fn a_sweep_point_refused_before_it_began_names_no_folder() {
     let dir = scratch("sweep-refused");
-    std::fs::write(dir.join("good.xyzr"), "0 0 0 0.5\n0 0 1.2 0.5\n").expect("ball file");
     std::fs::write(dir.join("bad.xyzr"), "0 0 0 0.5\n0 0 1\n").expect("ball file");
-    let file = dir.join("xy.toml");
-    let text = "version = 1\nname = \"xy\"\n[bodies]\ndensity = 1000.0\nxyzr = \"good.xyzr\"\n\
-                [contact.ball_ball]\nmodel = \"linear\"\nkn = 20.0\n[motion]\ntime_step = 0.01\n\
-                [[stage]]\nname = \"a\"\nuntil = { steps = 20 }\n";
-    std::fs::write(&file, text).expect("scenario");
+    let file = ball_file_scenario(&dir, "good.xyzr", "0 0 0 0.5\n0 0 1.2 0.5\n");
     let out = dir.join("out");
     let o = bin()
         .arg("sweep")
@@ -639,12 +634,7 @@ fn a_forced_run_that_cannot_begin_keeps_the_earlier_outputs() {
 #[test]
 fn a_bad_ball_file_is_refused_before_the_folder_is_made() {
     let dir = scratch("bad-xyzr");
-    std::fs::write(dir.join("b.xyzr"), "0 0 0 0.5\n0 0 1\n").expect("ball file");
-    let file = dir.join("xy.toml");
-    let text = "version = 1\nname = \"xy\"\n[bodies]\ndensity = 1000.0\nxyzr = \"b.xyzr\"\n\
-                [contact.ball_ball]\nmodel = \"linear\"\nkn = 20.0\n[motion]\ntime_step = 0.01\n\
-                [[stage]]\nname = \"a\"\nuntil = { steps = 20 }\n";
-    std::fs::write(&file, text).expect("scenario");
+    let file = ball_file_scenario(&dir, "b.xyzr", "0 0 0 0.5\n0 0 1\n");
     let out = dir.join("out");
     let o = bin()
         .args(["run", "--quiet", "--out"])
@@ -662,6 +652,20 @@ fn a_bad_ball_file_is_refused_before_the_folder_is_made() {
         !out.exists(),
         "no folder is made for a run that cannot begin"
     );
+}
+
+/// A scenario `xy.toml` in `dir` whose balls are read from the `x y z r` file `name`, written
+/// there with `lines`: one stage of 20 steps.
+fn ball_file_scenario(dir: &Path, name: &str, lines: &str) -> PathBuf {
+    std::fs::write(dir.join(name), lines).expect("ball file");
+    let file = dir.join("xy.toml");
+    let text = format!(
+        "version = 1\nname = \"xy\"\n[bodies]\ndensity = 1000.0\nxyzr = \"{name}\"\n\
+         [contact.ball_ball]\nmodel = \"linear\"\nkn = 20.0\n[motion]\ntime_step = 0.01\n\
+         [[stage]]\nname = \"a\"\nuntil = {{ steps = 20 }}\n"
+    );
+    std::fs::write(&file, text).expect("scenario");
+    file
 }
 
 /// The files of a folder with their bytes, sorted by name.
