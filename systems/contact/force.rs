@@ -416,7 +416,7 @@ fn linear_normal_block(
     scratch: &mut BlockScratch,
     out: BlockOutputs,
 ) {
-    let separations =
+    let (separations, _) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, g) in separations.iter().enumerate() {
         let apart = g.overlap < 0.0;
@@ -447,7 +447,7 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) {
-    let separations =
+    let (separations, _) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
         contact::<SHEAR, ROTATION, VISCOUS>(
@@ -513,7 +513,8 @@ fn hooke_block<const ROTATION: bool>(
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) {
-    let separations = block_separations(balls, walls, ends, &mut scratch.separations, avx2);
+    let (separations, balls_checked) =
+        block_separations(balls, walls, ends, &mut scratch.separations, avx2);
     let touching = &mut scratch.touching;
     let mut count = 0;
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
@@ -525,11 +526,11 @@ fn hooke_block<const ROTATION: bool>(
             hooke_history_contact::<ROTATION>(p, balls, walls, dt, *e, *g, out.row(i));
         }
     }
+    let block = CheckedBlock::new(balls_checked, ends, separations, &out);
     let mut groups = touching[..count].chunks_exact(LANES);
     for group in groups.by_ref() {
-        let mut rows = [0; LANES];
-        rows.copy_from_slice(group);
-        let block = (ends, separations);
+        // the rows were listed above in increasing order, each below the block's length
+        let rows = TouchingGroup([group[0], group[1], group[2], group[3]]);
         #[cfg(target_arch = "x86_64")]
         if let Some(avx2) = avx2 {
             lanes_avx2::hooke_ball_group::<ROTATION>(
@@ -581,7 +582,7 @@ fn avx2_groups() -> Avx2 {
 /// many contacts are in flight together. In one loop with the law, a contact's long
 /// instruction chain kept the processor waiting on them one contact at a time
 /// (docs/performance.md, "Fifth session"). With `avx2` ([`avx2_groups`]), four ball-ball
-/// rows at a time on AVX2 registers.
+/// rows at a time on AVX2 registers. Also the block's [`BallsInColumns`], checked once.
 #[inline(always)]
 fn block_separations<'b>(
     balls: &BallColumns,
@@ -589,24 +590,64 @@ fn block_separations<'b>(
     ends: &[ContactEnds],
     buffer: &'b mut [Separation; BLOCK],
     avx2: Avx2,
-) -> &'b [Separation] {
+) -> (&'b [Separation], BallsInColumns) {
     let separations = &mut buffer[..ends.len()];
     #[cfg(target_arch = "x86_64")]
     if let Some(avx2) = avx2 {
-        lanes_avx2::separations(avx2, balls, walls, ends, separations);
-        return separations;
+        let checked = lanes_avx2::separations(avx2, balls, walls, ends, separations);
+        return (separations, checked);
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = avx2;
+    let checked = BallsInColumns::check(balls, ends);
     for (g, e) in separations.iter_mut().zip(ends) {
         *g = separation(balls, walls, *e);
     }
-    separations
+    (separations, checked)
+}
+
+/// The proof that every ball the rows of a block name lies in the ball columns, which have
+/// one length: checked once a block ([`BallsInColumns::check`]), so that the separations'
+/// fours and the law's groups read the columns unchecked. Before, each four and each group
+/// checked its own balls, and the peer scene's kernel ran 3.6% more instructions
+/// (callgrind, docs/performance.md, "Twenty-fifth session"). A table that names a ball past
+/// the columns is a broken table: the check panics, as the indexing it replaces did.
+#[derive(Clone, Copy)]
+pub(super) struct BallsInColumns(());
+
+impl BallsInColumns {
+    /// Checks `ends` against `balls`; the proof holds for those two only.
+    #[inline(always)]
+    fn check(balls: &BallColumns, ends: &[ContactEnds]) -> Self {
+        let n = balls.position.len();
+        assert!(
+            [
+                balls.velocity.len(),
+                balls.angular_velocity.len(),
+                balls.radius.len(),
+                balls.mass.len(),
+            ]
+            .iter()
+            .all(|&l| l == n),
+            "ball columns have one length"
+        );
+        // the largest ball of each end, a wall's `b` counting as ball 0: two reductions
+        // that the compiler runs on vectors
+        let (a, b) = ends.iter().fold((0u32, 0u32), |(a, b), e| {
+            let ball_b = if e.is_wall() { 0 } else { e.b };
+            (a.max(e.a), b.max(ball_b))
+        });
+        assert!(
+            ends.is_empty() || (a.max(b) as usize) < n,
+            "a contact's balls are in the ball columns"
+        );
+        Self(())
+    }
 }
 
 /// [`separation`] of every row of `ends` into `out`, the rows of each four that are all
 /// ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one at a
-/// time: the same bits.
+/// time: the same bits. The balls are checked once for the block ([`BallsInColumns`]).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) fn separations_on<L: Lanes>(
@@ -614,27 +655,24 @@ pub(super) fn separations_on<L: Lanes>(
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     out: &mut [Separation],
-) {
+) -> BallsInColumns {
     assert!(out.len() == ends.len(), "a separation for each row");
-    let n_balls = balls.position.len();
-    assert!(
-        balls.radius.len() == n_balls,
-        "ball columns have one length"
-    );
+    let checked = BallsInColumns::check(balls, ends);
     let mut fours = ends.chunks_exact(LANES);
     let mut outs = out.chunks_exact_mut(LANES);
     for (four, out) in fours.by_ref().zip(outs.by_ref()) {
-        let four: [ContactEnds; LANES] = [four[0], four[1], four[2], four[3]];
-        let in_balls = four.iter().fold(true, |ok, e| {
-            ok & !e.is_wall() & ((e.a as usize) < n_balls) & ((e.b as usize) < n_balls)
-        });
-        if !in_balls {
+        let [e0, e1, e2, e3] = four else {
+            unreachable!("chunks of four")
+        };
+        if (e0.b | e1.b | e2.b | e3.b) & WALL_BIT != 0 {
             for (g, e) in out.iter_mut().zip(four) {
-                *g = separation(balls, walls, e);
+                *g = separation(balls, walls, *e);
             }
             continue;
         }
-        // SAFETY: every ball of the four rows is below `n_balls`, the length of both columns
+        let four = [*e0, *e1, *e2, *e3];
+        // SAFETY: every ball of the block's rows is below the length of both columns
+        // (`checked`), and these four rows are ball-ball
         let position = |i: u32| unsafe { &balls.position.get_unchecked(i as usize).0 };
         let radius = |i: u32| unsafe { balls.radius.get_unchecked(i as usize).0 };
         let (normal, overlap) = geometry::ball_ball_separations(
@@ -663,6 +701,7 @@ pub(super) fn separations_on<L: Lanes>(
     for (g, e) in outs.into_remainder().iter_mut().zip(fours.remainder()) {
         *g = separation(balls, walls, *e);
     }
+    checked
 }
 
 /// A contact's normal and overlap; a wall without a snapshot (removed) is infinitely far.
@@ -1104,48 +1143,61 @@ fn hooke_history_contact<const ROTATION: bool>(
     }
 }
 
-/// [`LANES`] touching ball-ball contacts of a block (`rows`, increasing) through the
-/// Hooke-history law at once: [`hooke_history_contact`] operation for operation, on the lanes
-/// `L`, so each contact gets its bits. The gathers from the ball columns and the scatters to
-/// the contact rows are `L`'s; the arithmetic between them runs on vector instructions.
+/// A block's columns, checked once for what its groups read unchecked: every ball its rows
+/// name lies in the ball columns ([`BallsInColumns`]), and the separations and every output
+/// column have the block's rows. Made only by [`CheckedBlock::new`], for one block.
+#[derive(Clone, Copy)]
+pub(super) struct CheckedBlock<'b> {
+    ends: &'b [ContactEnds],
+    separations: &'b [Separation],
+}
+
+impl<'b> CheckedBlock<'b> {
+    /// Checks that `separations` and `out` have the rows of `ends`.
+    #[inline(always)]
+    fn new(
+        _balls: BallsInColumns,
+        ends: &'b [ContactEnds],
+        separations: &'b [Separation],
+        out: &BlockOutputs,
+    ) -> Self {
+        let rows = ends.len();
+        assert!(
+            separations.len() == rows && out.lengths().iter().all(|&l| l == rows),
+            "a block's columns have its rows"
+        );
+        Self { ends, separations }
+    }
+}
+
+/// [`LANES`] touching ball-ball rows of a block, increasing, each below the block's length:
+/// made only by [`hooke_block`]'s partition, which lists the rows in that order.
+#[derive(Clone, Copy)]
+pub(super) struct TouchingGroup([usize; LANES]);
+
+/// [`LANES`] touching ball-ball contacts of a block (`rows`) through the Hooke-history law
+/// at once: [`hooke_history_contact`] operation for operation, on the lanes `L`, so each
+/// contact gets its bits. The gathers from the ball columns and the scatters to the contact
+/// rows are `L`'s; the arithmetic between them runs on vector instructions.
 ///
-/// The rows and balls are checked once for all the columns they index: a block's columns
-/// have its length, and the ball columns one length.
+/// The rows and balls were checked once for the block ([`CheckedBlock`], [`TouchingGroup`]),
+/// not for each group ([`BallsInColumns`] says what that saved).
 #[inline(always)]
 pub(super) fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     p: &hooke_history::HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
-    rows: [usize; LANES],
-    (ends, separations): (&[ContactEnds], &[Separation]),
+    TouchingGroup(rows): TouchingGroup,
+    CheckedBlock { ends, separations }: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
-    let block = ends.len();
-    assert!(
-        separations.len() == block && out.lengths().iter().all(|&l| l == block),
-        "a block's columns have its rows"
-    );
-    assert!(
-        rows[0] < rows[1] && rows[1] < rows[2] && rows[2] < rows[3] && rows[3] < block,
-        "a group's rows increase inside its block"
-    );
-    let n_balls = balls.velocity.len();
-    assert!(
-        balls.angular_velocity.len() == n_balls
-            && balls.radius.len() == n_balls
-            && balls.mass.len() == n_balls,
-        "ball columns have one length"
-    );
-    // SAFETY (each `get_unchecked` on a row): every row is below `block`, checked above
+    // SAFETY (each `get_unchecked` on a row): every row is below the block's length, which
+    // every column of the block has (`CheckedBlock`, `TouchingGroup`)
     let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });
     let a = each(row_ends, |e| e.a as usize);
     let b = each(row_ends, |e| e.b as usize);
-    assert!(
-        a.iter().chain(&b).fold(true, |ok, &i| ok & (i < n_balls)),
-        "a contact's balls are in the ball columns"
-    );
-    // SAFETY (each `get_unchecked` on a ball): every ball of `a` and `b` is below the length
-    // of every ball column, checked above
+    // SAFETY (each `get_unchecked` on a ball): every ball of the block's rows is below the
+    // length of every ball column (`BallsInColumns`), and these rows are ball-ball
     let velocity = |i: usize| unsafe { &balls.velocity.get_unchecked(i).0 };
     let spin = |i: usize| unsafe { &balls.angular_velocity.get_unchecked(i).0 };
     let radius = |i: usize| unsafe { balls.radius.get_unchecked(i).0 };
@@ -1180,7 +1232,7 @@ pub(super) fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
             overlap: overlap[l],
         };
     }
-    // SAFETY (each `rows_of`): the rows increase inside the block, checked above
+    // SAFETY (each `rows_of`): the rows increase inside the block (`TouchingGroup`)
     L::scatter3(spring, unsafe { rows_of(out.shear, rows, |r| &mut r.0) });
     L::scatter3(force, unsafe { rows_of(out.force, rows, |r| &mut r.0) });
     // moments only where the scene rotates
@@ -1750,6 +1802,35 @@ mod tests {
                 "rotation {rotation}: sums"
             );
             assert!(fa.iter().any(|f| f.0 != DVec3::ZERO));
+        }
+    }
+
+    /// A row that names a ball past the ball columns is caught by the block's check, before
+    /// any unchecked read, on arrays and on AVX2 registers alike.
+    #[test]
+    fn a_row_naming_a_ball_past_the_columns_is_caught_before_it_is_read() {
+        let s = scene();
+        let (balls, walls) = bodies(&s);
+        let n = s.position.len() as u32;
+        for broken in [ContactEnds { a: 0, b: n }, ContactEnds { a: n, b: 1 }] {
+            let mut ends = vec![ContactEnds { a: 0, b: 1 }; 3];
+            ends.push(broken);
+            for avx2 in [None, avx2_groups()] {
+                let caught = std::panic::catch_unwind(|| {
+                    let mut buffer = [Separation::default(); BLOCK];
+                    let _ = block_separations(&balls, &walls, &ends, &mut buffer, avx2);
+                });
+                let payload = caught.expect_err("a broken row is caught");
+                let message = payload
+                    .downcast_ref::<&str>()
+                    .map(|m| m.to_string())
+                    .or_else(|| payload.downcast_ref::<String>().cloned())
+                    .unwrap_or_default();
+                assert!(
+                    message.contains("a contact's balls are in the ball columns"),
+                    "{broken:?}: {message}"
+                );
+            }
         }
     }
 

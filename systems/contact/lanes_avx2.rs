@@ -16,7 +16,9 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec3;
 
-use super::force::{BallColumns, BlockOutputs, WallSnapshot};
+use super::force::{
+    BallColumns, BallsInColumns, BlockOutputs, CheckedBlock, TouchingGroup, WallSnapshot,
+};
 use super::geometry::Separation;
 use super::hooke_history::HookeHistoryParams;
 use super::lanes::{LaneMask, Lanes, Vec3s, each};
@@ -39,8 +41,8 @@ pub(super) fn hooke_ball_group<const ROTATION: bool>(
     p: &HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
-    rows: [usize; 4],
-    block: (&[ContactEnds], &[Separation]),
+    rows: TouchingGroup,
+    block: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
     // SAFETY: `Detected` exists only where the processor has AVX2
@@ -52,8 +54,8 @@ fn hooke_ball_group_avx2<const ROTATION: bool>(
     p: &HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
-    rows: [usize; 4],
-    block: (&[ContactEnds], &[Separation]),
+    rows: TouchingGroup,
+    block: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
     super::force::hooke_ball_group::<Avx2, ROTATION>(p, balls, dt, rows, block, out);
@@ -66,7 +68,7 @@ pub(super) fn separations(
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     out: &mut [Separation],
-) {
+) -> BallsInColumns {
     // SAFETY: `Detected` exists only where the processor has AVX2
     unsafe { separations_avx2(balls, walls, ends, out) }
 }
@@ -77,8 +79,8 @@ fn separations_avx2(
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     out: &mut [Separation],
-) {
-    super::force::separations_on::<Avx2>(balls, walls, ends, out);
+) -> BallsInColumns {
+    super::force::separations_on::<Avx2>(balls, walls, ends, out)
 }
 
 /// Four `f64` lanes in one register.
