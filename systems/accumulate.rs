@@ -256,9 +256,11 @@ fn accumulate_run<const ROTATION: bool>(
     let interior = run.interior as usize;
     let rows = run.rows_start as usize..run.rows_end as usize;
     add_run_rows::<ROTATION>(
-        &c.ends[rows.clone()],
-        &c.force[rows.clone()],
-        &c.moments[rows],
+        (
+            &c.ends[rows.clone()],
+            &c.force[rows.clone()],
+            &c.moments[rows],
+        ),
         run,
         force,
         torque,
@@ -274,6 +276,9 @@ fn accumulate_run<const ROTATION: bool>(
     );
 }
 
+/// Consecutive rows of the contact table: their ends, forces and moments.
+pub type TableRows<'a> = (&'a [ContactEnds], &'a [ContactForce], &'a [ContactMoments]);
+
 /// Adds rows of `run` (any consecutive rows of it, in order) onto its interior balls, whose
 /// sums are `force` and `torque` (the run's balls from `run.balls_start`): body 1 takes minus
 /// the force and its moment, a ball body 2 the force and its moment. Accumulation's pass
@@ -281,9 +286,49 @@ fn accumulate_run<const ROTATION: bool>(
 /// they give the same bits.
 #[inline(always)]
 pub fn add_run_rows<const ROTATION: bool>(
-    ends: &[ContactEnds],
-    cforce: &[ContactForce],
-    cmoment: &[ContactMoments],
+    (ends, cforce, cmoment): TableRows,
+    run: &BallRun,
+    force: &mut [Force],
+    torque: &mut [Torque],
+) {
+    add_onto_interior::<ROTATION>(ends.iter().zip(cforce).zip(cmoment), run, force, torque);
+}
+
+/// [`add_run_rows`] over the rows `at` of `rows` alone (increasing): the force kernel leaves
+/// out the gaps, whose force and moments it stored as +0.0. That keeps the bits, because a
+/// sum that starts at +0.0 never becomes -0.0 (in IEEE round-to-nearest, `x + y` is -0.0 only
+/// where both are), and `x + 0.0` is `x` for every other `x`, NaN included.
+#[inline(always)]
+pub fn add_run_rows_at<const ROTATION: bool>(
+    (ends, cforce, cmoment): TableRows,
+    at: &[usize],
+    run: &BallRun,
+    force: &mut [Force],
+    torque: &mut [Torque],
+) {
+    let len = ends.len();
+    assert!(
+        cforce.len() == len && cmoment.len() == len,
+        "the rows' columns have one length"
+    );
+    let rows = at.iter().map(|&i| {
+        // one test for the three columns
+        assert!(i < len, "row {i} of {len}");
+        // SAFETY: `i` is below `len`, the length of all three columns (checked above)
+        unsafe {
+            (
+                (ends.get_unchecked(i), cforce.get_unchecked(i)),
+                cmoment.get_unchecked(i),
+            )
+        }
+    });
+    add_onto_interior::<ROTATION>(rows, run, force, torque);
+}
+
+/// The loop of [`add_run_rows`] and [`add_run_rows_at`], over any rows of `run` in order.
+#[inline(always)]
+fn add_onto_interior<'r, const ROTATION: bool>(
+    rows: impl Iterator<Item = ((&'r ContactEnds, &'r ContactForce), &'r ContactMoments)>,
     run: &BallRun,
     force: &mut [Force],
     torque: &mut [Torque],
@@ -297,7 +342,7 @@ pub fn add_run_rows<const ROTATION: bool>(
     let force = &mut force[heads..];
     let n = force.len();
     let torque = &mut torque[heads..][..n];
-    for ((e, cf), cm) in ends.iter().zip(cforce).zip(cmoment) {
+    for ((e, cf), cm) in rows {
         let a = (e.a as usize).wrapping_sub(interior);
         if a < n {
             force[a].0 -= cf.0;
@@ -470,7 +515,7 @@ mod tests {
                         let b = start..(start + 5).min(rows.end);
                         let (fb, tb) = (&mut f[balls.clone()], &mut t[balls.clone()]);
                         let (e, cf, cm) = (&c.ends[b.clone()], &c.force[b.clone()], &c.moments[b]);
-                        add(e, cf, cm, run, fb, tb);
+                        add((e, cf, cm), run, fb, tb);
                     }
                 }
                 gather_run_heads(adj, c, &mut f, &mut t, rotation);
@@ -517,6 +562,71 @@ mod tests {
             };
             assert_runs_match_gathering(&adj, &c, n);
         }
+    }
+
+    /// Leaving out the rows whose force and moments are +0.0 (the gaps the force kernel
+    /// skips) gives the bits of adding every row, signs of zero included: the kept rows hold
+    /// +0.0 and -0.0 components too, and some balls' sums are made only of those.
+    #[test]
+    fn rows_left_out_at_plus_zero_keep_the_bits_of_every_row() {
+        let mut rng = Lcg(23);
+        let n = 300;
+        let ends = table(n, 12, &mut rng);
+        let (mut force, mut moments) = outputs(&ends, &mut rng);
+        let mut kept = Vec::new();
+        for (i, (f, m)) in force.iter_mut().zip(&mut moments).enumerate() {
+            match rng.next() % 4 {
+                // a gap: what the kernel stores for one
+                0 => (*f, *m) = (ContactForce::default(), ContactMoments::default()),
+                // a touching contact that carries signed zeros
+                1 => {
+                    f.0 = DVec3::new(-0.0, 0.0, f.0.z);
+                    m.on_a = DVec3::new(0.0, -0.0, -0.0);
+                    kept.push(i);
+                }
+                _ => kept.push(i),
+            }
+        }
+        assert!(kept.len() > n && kept.len() < ends.len() - n / 2);
+        let adj = build_adjacency_with(n, &ends, &[], RunCut::Length(32));
+        for rotation in [false, true] {
+            let sums = |only_kept: bool| {
+                let mut f = vec![Force::default(); n];
+                let mut t = vec![Torque::default(); n];
+                for run in &adj.runs {
+                    let balls = run.balls_start as usize..run.balls_end as usize;
+                    let (fb, tb) = (&mut f[balls.clone()], &mut t[balls]);
+                    let rows = run.rows_start as usize..run.rows_end as usize;
+                    let table = (
+                        &ends[rows.clone()],
+                        &force[rows.clone()],
+                        &moments[rows.clone()],
+                    );
+                    let at: Vec<usize> = kept
+                        .iter()
+                        .filter(|&&i| rows.contains(&i))
+                        .map(|&i| i - rows.start)
+                        .collect();
+                    match (only_kept, rotation) {
+                        (true, true) => add_run_rows_at::<true>(table, &at, run, fb, tb),
+                        (true, false) => add_run_rows_at::<false>(table, &at, run, fb, tb),
+                        (false, true) => add_run_rows::<true>(table, run, fb, tb),
+                        (false, false) => add_run_rows::<false>(table, run, fb, tb),
+                    }
+                }
+                let forces = f.iter().map(|x| bits(x.0));
+                let all: Vec<[u64; 3]> = forces.chain(t.iter().map(|x| bits(x.0))).collect();
+                all
+            };
+            assert_eq!(sums(true), sums(false), "rotation {rotation}");
+        }
+        let zero_sums = (0..n)
+            .filter(|&i| {
+                let own = ends.iter().enumerate().filter(|(_, e)| e.a as usize == i);
+                own.clone().count() > 0 && own.clone().all(|(r, _)| force[r].0.x == 0.0)
+            })
+            .count();
+        assert!(zero_sums > 0, "some balls' x sums are zeros alone");
     }
 
     /// Runs cut for a thread count cover the balls in order, hold about as many rows each,

@@ -21,7 +21,7 @@ use super::{compression_softening_bond, hooke_history, linear, linear_contact_bo
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{ModelFeatures, TimeStep};
-use crate::systems::accumulate::{ForcesScattered, RunSums, add_run_rows};
+use crate::systems::accumulate::{ForcesScattered, RunSums, add_run_rows, add_run_rows_at};
 use crate::systems::broadphase::{BallRun, ContactAdjacency};
 use crate::table::single_chunk;
 
@@ -415,7 +415,7 @@ fn linear_normal_block(
     stiffness: &[ContactStiffness],
     scratch: &mut BlockScratch,
     out: BlockOutputs,
-) {
+) -> Carrying {
     let (separations, _) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, g) in separations.iter().enumerate() {
@@ -432,6 +432,7 @@ fn linear_normal_block(
             DVec3::ZERO + fn_ * g.normal
         };
     }
+    None
 }
 
 /// One block of the general kernel: the separations, then each contact's law.
@@ -446,7 +447,7 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     stiffness: &[ContactStiffness],
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
-) {
+) -> Carrying {
     let (separations, _) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
@@ -461,6 +462,7 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
             out.row(i),
         );
     }
+    None
 }
 
 /// The Hooke-history law of both groups, bundled for the kernel.
@@ -512,18 +514,24 @@ fn hooke_block<const ROTATION: bool>(
     ends: &[ContactEnds],
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
-) {
+) -> Carrying {
     let (separations, balls_checked) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2);
-    let touching = &mut scratch.touching;
-    let mut count = 0;
+    let (touching, carrying) = (&mut scratch.touching, &mut scratch.carrying);
+    let (mut count, mut carrying_len) = (0, 0);
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
+        // a row is listed whatever it carries, and counted where it may carry a force; the
+        // mask keeps the index in the array (the count is at most `i`) without a check
+        carrying[carrying_len & (BLOCK - 1)] = i;
         if !e.is_wall() && g.overlap >= 0.0 {
             touching[count] = i;
             count += 1;
+            carrying_len += 1;
         } else {
             let p = if e.is_wall() { ball_wall } else { ball_ball };
-            hooke_history_contact::<ROTATION>(p, balls, walls, dt, *e, *g, out.row(i));
+            let carries =
+                hooke_history_contact::<ROTATION>(p, balls, walls, dt, *e, *g, out.row(i));
+            carrying_len += carries as usize;
         }
     }
     let block = CheckedBlock::new(balls_checked, ends, separations, &out);
@@ -544,6 +552,7 @@ fn hooke_block<const ROTATION: bool>(
         let (e, g) = (ends[i], separations[i]);
         hooke_history_contact::<ROTATION>(ball_ball, balls, walls, dt, e, g, out.row(i));
     }
+    Some(carrying_len)
 }
 
 /// Which registers the kernel's lanes use on this processor, for reports: `avx2`, or
@@ -736,7 +745,8 @@ const BLOCK: usize = 64;
 #[inline(always)]
 fn for_each_block(
     columns: ContactColumns,
-    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync,
+    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) -> Carrying
+    + Sync,
 ) {
     (
         (
@@ -761,7 +771,7 @@ fn for_each_block(
                     force,
                     moments,
                 };
-                blocks_in_order(columns, &block, |_, _, _| {});
+                blocks_in_order(columns, &block, |_, _, _, _| {});
             },
         );
 }
@@ -772,18 +782,19 @@ fn for_each_block(
 #[inline(always)]
 fn blocks_in_order(
     columns: ContactColumns,
-    block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
-    mut after: impl FnMut(&[ContactEnds], &[ContactForce], &[ContactMoments]),
+    block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) -> Carrying,
+    mut after: impl FnMut(&[ContactEnds], &[ContactForce], &[ContactMoments], Option<&[usize]>),
 ) {
     let mut scratch = BlockScratch {
         separations: [Separation::default(); BLOCK],
         touching: [0; BLOCK],
+        carrying: [0; BLOCK],
     };
     let n = columns.ends.len();
     for start in (0..n).step_by(BLOCK) {
         let rows = start..(start + BLOCK).min(n);
         let ends = &columns.ends[rows.clone()];
-        block(
+        let carrying = block(
             ends,
             &columns.stiffness[rows.clone()],
             &mut scratch,
@@ -795,7 +806,13 @@ fn blocks_in_order(
                 moments: &mut columns.moments[rows.clone()],
             },
         );
-        after(ends, &columns.force[rows.clone()], &columns.moments[rows]);
+        let carrying = carrying.map(|len| &scratch.carrying[..len]);
+        after(
+            ends,
+            &columns.force[rows.clone()],
+            &columns.moments[rows],
+            carrying,
+        );
     }
 }
 
@@ -808,7 +825,8 @@ fn blocks_in_order(
 fn for_each_run_adding<const ROTATION: bool>(
     columns: ContactColumns,
     sums: RunSums,
-    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync,
+    block: impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) -> Carrying
+    + Sync,
 ) {
     for_runs_adding::<ROTATION>(columns, sums, &block);
 }
@@ -818,7 +836,9 @@ fn for_each_run_adding<const ROTATION: bool>(
 fn for_runs_adding<const ROTATION: bool>(
     columns: ContactColumns,
     sums: RunSums,
-    block: &(impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) + Sync),
+    block: &(
+         impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) -> Carrying + Sync
+     ),
 ) {
     match sums.runs {
         [] => {}
@@ -847,10 +867,14 @@ fn run_adding<const ROTATION: bool>(
     run: &BallRun,
     force: &mut [Force],
     torque: &mut [Torque],
-    block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs),
+    block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) -> Carrying,
 ) {
-    blocks_in_order(columns, block, |ends, cforce, cmoment| {
-        add_run_rows::<ROTATION>(ends, cforce, cmoment, run, force, torque)
+    blocks_in_order(columns, block, |ends, cforce, cmoment, carrying| {
+        let rows = (ends, cforce, cmoment);
+        match carrying {
+            None => add_run_rows::<ROTATION>(rows, run, force, torque),
+            Some(carrying) => add_run_rows_at::<ROTATION>(rows, carrying, run, force, torque),
+        }
     });
 }
 
@@ -860,7 +884,16 @@ struct BlockScratch {
     separations: [Separation; BLOCK],
     /// Rows of the block whose contact goes through lanes.
     touching: [usize; BLOCK],
+    /// The rows that may carry a force or a moment, in row order, where the block's kernel
+    /// lists them ([`Carrying`]): the others are gaps, whose outputs are stored as +0.0.
+    carrying: [usize; BLOCK],
 }
+
+/// What a block's kernel returns: how many rows it listed in [`BlockScratch::carrying`], so
+/// that the adding pass leaves out the others, or `None` where every row may carry a force
+/// (a bond pulls across a gap). A kernel that returns `None` pays nothing for the list: its
+/// block is inlined into the loop, so the adding pass's choice is made when compiling.
+type Carrying = Option<usize>;
 
 /// The output columns of one block's rows.
 pub(super) struct BlockOutputs<'a> {
@@ -943,7 +976,7 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     };
     // this law takes its own lever arms: none of the kinematics below
     if let ContactModel::HookeHistory(p) = group_model {
-        hooke_history_contact::<ROTATION>(p, balls, walls, dt, ends, separation, out);
+        let _ = hooke_history_contact::<ROTATION>(p, balls, walls, dt, ends, separation, out);
         return;
     }
     let a = ends.a as usize;
@@ -1073,7 +1106,8 @@ fn contact<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
 
 /// The LAMMPS `gran/hooke/history` contact: its own dashpots, full-radius lever arms in the
 /// contact velocity and the torques (see [`hooke_history`]); separated bodies carry nothing
-/// and lose their history.
+/// and lose their history. Returns whether the row may carry a force: false where it was
+/// cleared to +0.0, which the adding pass may leave out ([`Carrying`]).
 #[inline(always)]
 fn hooke_history_contact<const ROTATION: bool>(
     p: &hooke_history::HookeHistoryParams,
@@ -1083,10 +1117,10 @@ fn hooke_history_contact<const ROTATION: bool>(
     ends: ContactEnds,
     Separation { normal: n, overlap }: Separation,
     mut out: ContactOutputs,
-) {
+) -> bool {
     if overlap < 0.0 {
         out.clear::<true, ROTATION>(overlap);
-        return;
+        return false;
     }
     let spin = |row: usize| {
         if ROTATION {
@@ -1100,7 +1134,7 @@ fn hooke_history_contact<const ROTATION: bool>(
     let (vb, wb, rb) = if ends.is_wall() {
         // a missing wall has an overlap of minus infinity, cleared above
         let Some(Some(wall)) = walls.get(ends.wall() as usize) else {
-            return;
+            return true;
         };
         (wall.velocity, DVec3::ZERO, 0.0)
     } else {
@@ -1141,6 +1175,7 @@ fn hooke_history_contact<const ROTATION: bool>(
         out.moments.on_a = -ra * t;
         out.moments.on_b = -rb * t;
     }
+    true
 }
 
 /// A block's columns, checked once for what its groups read unchecked: every ball its rows
