@@ -70,6 +70,17 @@ pub trait Lanes:
     }
 }
 
+/// Work written once over any [`Lanes`], so that it can run on the processor's best lanes:
+/// `lanes_avx2::run` runs it on AVX2 registers, inside a function compiled for them (a
+/// system outside the force kernel, such as integration, has no such function of its own).
+/// Its `run` must be `#[inline(always)]`, so that the lanes' operations are compiled there.
+pub trait LaneWork {
+    /// What the work gives.
+    type Output;
+    /// The work on the lanes `L`.
+    fn run<L: Lanes>(self) -> Self::Output;
+}
+
 /// One condition per lane of `L`.
 pub trait LaneMask<L>: Copy {
     /// Lane `l`'s condition in bit `l`.

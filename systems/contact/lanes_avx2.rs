@@ -21,7 +21,7 @@ use super::force::{
 };
 use super::geometry::Separation;
 use super::hooke_history::HookeHistoryParams;
-use super::lanes::{LaneMask, Lanes, Vec3s, each};
+use super::lanes::{LaneMask, LaneWork, Lanes, Vec3s, each};
 use crate::components::ContactEnds;
 
 /// The proof that this processor has AVX2, which every function of this module needs: made
@@ -83,6 +83,17 @@ fn separations_avx2(
     super::force::separations_on::<Avx2>(balls, walls, ends, out)
 }
 
+/// `work` on AVX2 registers ([`LaneWork`]).
+pub fn run<W: LaneWork>(_avx2: Detected, work: W) -> W::Output {
+    // SAFETY: `Detected` exists only where the processor has AVX2
+    unsafe { run_avx2(work) }
+}
+
+#[target_feature(enable = "avx2")]
+fn run_avx2<W: LaneWork>(work: W) -> W::Output {
+    work.run::<Avx2>()
+}
+
 /// Four `f64` lanes in one register.
 #[derive(Clone, Copy, Debug)]
 struct Avx2(__m256d);
@@ -92,8 +103,8 @@ struct Avx2(__m256d);
 struct Avx2Mask(__m256d);
 
 // Every intrinsic call below is sound because values of these types are made only inside
-// `hooke_ball_group_avx2` and `separations_avx2` above (and this module's tests, after
-// `detect`), which run only where the processor has AVX2. The methods are inlined into them.
+// `hooke_ball_group_avx2`, `separations_avx2` and `run_avx2` above (and this module's tests,
+// after `detect`), which run only where the processor has AVX2. The methods are inlined into them.
 
 macro_rules! lane_op {
     ($trait:ident, $fn:ident, $intrinsic:ident) => {
