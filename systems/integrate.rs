@@ -8,6 +8,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::contact::lanes::{LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
+#[cfg(test)]
 #[cfg(target_arch = "x86_64")]
 use super::contact::lanes_avx2;
 use crate::components::*;
@@ -111,17 +112,8 @@ struct Translation<'a> {
     kick: Kick,
 }
 
-impl Translation<'_> {
-    /// Moves the balls; whether every centre and velocity is finite, and the largest squared
-    /// move.
-    fn on_best_lanes(self) -> (bool, f64) {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(avx2) = lanes_avx2::detect() {
-            return lanes_avx2::run(avx2, self);
-        }
-        self.one_at_a_time()
-    }
-
+impl LaneWork for Translation<'_> {
+    type Output = (bool, f64);
     /// One ball at a time ([`translate`]).
     fn one_at_a_time(self) -> (bool, f64) {
         let Self {
@@ -141,10 +133,6 @@ impl Translation<'_> {
         }
         (finite, largest)
     }
-}
-
-impl LaneWork for Translation<'_> {
-    type Output = (bool, f64);
     #[inline(always)]
     fn run<L: Lanes>(self) -> (bool, f64) {
         let Self {
@@ -227,16 +215,8 @@ struct Rotation<'a> {
     kick: Kick,
 }
 
-impl Rotation<'_> {
-    /// Turns the spins; whether every spin is finite.
-    fn on_best_lanes(self) -> bool {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(avx2) = lanes_avx2::detect() {
-            return lanes_avx2::run(avx2, self);
-        }
-        self.one_at_a_time()
-    }
-
+impl LaneWork for Rotation<'_> {
+    type Output = bool;
     /// One ball at a time.
     fn one_at_a_time(self) -> bool {
         let Self {
@@ -255,10 +235,6 @@ impl Rotation<'_> {
         }
         finite
     }
-}
-
-impl LaneWork for Rotation<'_> {
-    type Output = bool;
     #[inline(always)]
     fn run<L: Lanes>(self) -> bool {
         let Self {

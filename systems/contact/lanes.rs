@@ -74,11 +74,22 @@ pub trait Lanes:
 /// `lanes_avx2::run` runs it on AVX2 registers, inside a function compiled for them (a
 /// system outside the force kernel, such as integration, has no such function of its own).
 /// Its `run` must be `#[inline(always)]`, so that the lanes' operations are compiled there.
-pub trait LaneWork {
+pub trait LaneWork: Sized {
     /// What the work gives.
     type Output;
     /// The work on the lanes `L`.
     fn run<L: Lanes>(self) -> Self::Output;
+    /// The same work one item at a time: the same bits.
+    fn one_at_a_time(self) -> Self::Output;
+    /// On AVX2 registers where the processor has them, one at a time elsewhere (where
+    /// [`F64s`] would leave the packing to the compiler).
+    fn on_best_lanes(self) -> Self::Output {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(avx2) = super::lanes_avx2::detect() {
+            return super::lanes_avx2::run(avx2, self);
+        }
+        self.one_at_a_time()
+    }
 }
 
 /// One condition per lane of `L`.
