@@ -193,18 +193,22 @@ pub fn parse_target(text: &str) -> Result<(TargetKind, f64), String> {
 
 /// Reads an experimental curve: `strain,stress_pa` rows, an optional header line naming
 /// the columns (`strain` and `stress_pa`, in any order, other columns ignored), `#` comments.
+/// Only the first line can be the header, and an empty field (a value that does not apply,
+/// as in the `stress_strain.csv` of a run) does not make one.
 pub fn read_curve_file(path: &Path) -> Result<Vec<CurvePoint>, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("--target-curve {}: cannot read: {e}", path.display()))?;
     let mut cols = (0usize, 1usize);
     let mut out = Vec::new();
+    let mut first = true;
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if out.is_empty() && fields.iter().any(|f| f.parse::<f64>().is_err()) {
+        let named = |f: &&str| !f.is_empty() && f.parse::<f64>().is_err();
+        if std::mem::take(&mut first) && fields.iter().any(named) {
             let find = |name: &str| fields.iter().position(|f| *f == name);
             match (find("strain"), find("stress_pa")) {
                 (Some(a), Some(b)) => cols = (a, b),
@@ -1395,6 +1399,21 @@ mod tests {
         assert_eq!(read_curve_file(&b).unwrap().len(), 3);
         std::fs::write(&b, "0,0\n0.01,x\n0.02,2e5\n").unwrap();
         assert!(read_curve_file(&b).unwrap_err().contains("line 2"));
+        // a run's own stress_strain.csv: its servo target is an empty field outside servo
+        // stages, on the first row too
+        let columns = crate::systems::output::recorders::STRESS_STRAIN_COLUMNS;
+        let mut t = crate::systems::output::recorders::Table::new(&columns);
+        for k in 0..4 {
+            let mut row = vec![0.0; t.columns.len()];
+            row[0] = 0.01 * k as f64;
+            row[1] = 1e5 * k as f64;
+            row[10] = f64::NAN;
+            t.rows.push(row);
+        }
+        std::fs::write(&b, t.to_csv()).unwrap();
+        let c = read_curve_file(&b).unwrap();
+        assert_eq!(c.len(), 4);
+        assert_eq!((c[3].strain, c[3].stress), (0.03, 3e5));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
