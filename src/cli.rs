@@ -428,6 +428,10 @@ fn dispatch(cli: Cli) -> ExitCode {
                     eprintln!("error: {e}");
                     ExitCode::from(2)
                 }
+                Err(e @ runner::RunError::NotStarted(_)) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
                 Err(e) => {
                     eprintln!("error: {e}");
                     eprintln!("outputs written so far are in {}", out_dir.display());

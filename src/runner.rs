@@ -66,6 +66,9 @@ pub enum RunError {
     },
     /// Files could not be written.
     Io(String),
+    /// The run could not start (its worker threads, its output folder): nothing was made,
+    /// cleared or written.
+    NotStarted(String),
     /// Ctrl-C or SIGTERM: the step was finished, a checkpoint and the outputs so far written.
     Interrupted {
         /// The output folder (`csbdem run --resume` it).
@@ -89,7 +92,10 @@ impl RunError {
     pub fn left_folder_as_it_was(&self) -> bool {
         matches!(
             self,
-            RunError::Refused(_) | RunError::OutputExists(_) | RunError::OutputNotFolder(_)
+            RunError::Refused(_)
+                | RunError::NotStarted(_)
+                | RunError::OutputExists(_)
+                | RunError::OutputNotFolder(_)
         )
     }
 }
@@ -103,7 +109,7 @@ impl std::fmt::Display for RunError {
                 f,
                 "stage `{stage}` did not reach its end condition within {steps} steps (max_steps)"
             ),
-            RunError::Io(e) => write!(f, "{e}"),
+            RunError::Io(e) | RunError::NotStarted(e) => write!(f, "{e}"),
             RunError::Interrupted { dir, step, stage } => write!(
                 f,
                 "interrupted at step {step} (stage `{stage}`); checkpoint and outputs so far written in {}; continue with `csbdem run --resume {}`",
@@ -176,7 +182,7 @@ fn worker_pool(opts: &RunOptions) -> Result<rayon::ThreadPool, RunError> {
     }
     builder
         .build()
-        .map_err(|e| RunError::Io(format!("cannot start worker threads: {e}")))
+        .map_err(|e| RunError::NotStarted(format!("cannot start worker threads: {e}")))
 }
 
 /// The temporaries of a write that an earlier process was killed in the middle of
@@ -195,7 +201,7 @@ fn remove_leftovers(opts: &RunOptions) -> Result<(), RunError> {
 /// The output folder, made if absent.
 fn create_folder(opts: &RunOptions) -> Result<(), RunError> {
     std::fs::create_dir_all(&opts.out_dir).map_err(|e| {
-        RunError::Io(format!(
+        RunError::NotStarted(format!(
             "cannot create the output folder {}: {e}",
             opts.out_dir.display()
         ))

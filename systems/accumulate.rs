@@ -295,9 +295,10 @@ pub fn add_run_rows<const ROTATION: bool>(
 }
 
 /// [`add_run_rows`] over the rows `at` of `rows` alone (increasing): the force kernel leaves
-/// out the gaps, whose force and moments it stored as +0.0. That keeps the bits, because a
-/// sum that starts at +0.0 never becomes -0.0 (in IEEE round-to-nearest, `x + y` is -0.0 only
-/// where both are), and `x + 0.0` is `x` for every other `x`, NaN included.
+/// out the gaps, whose force and moments it stored as +0.0. That keeps the bits, because the
+/// sums enter the kernel as +0.0 and so are never -0.0 (in IEEE round-to-nearest, `s + y` and
+/// `s - y` are -0.0 only where `s` is -0.0 and `y` a zero), and adding or subtracting a zero
+/// leaves every other `s` as it is (a NaN stays a NaN).
 #[inline(always)]
 pub fn add_run_rows_at<const ROTATION: bool>(
     (ends, cforce, cmoment): TableRows,

@@ -157,6 +157,44 @@ fn a_sweep_point_refused_before_it_began_names_no_folder() {
     );
 }
 
+/// A point whose folder cannot be made (a file holds its name) is not started, and
+/// `sweep.csv` names no folder for it.
+#[test]
+fn a_sweep_point_whose_folder_cannot_be_made_names_none() {
+    let dir = scratch("sweep-no-folder");
+    let blocked = dir.join("point_01_rsc=0.3");
+    std::fs::write(&blocked, "a file where the point's folder would be").expect("a file");
+    let o = bin()
+        .arg("sweep")
+        .arg(scenario())
+        .args([
+            "--param",
+            "contact.ball_ball.rsc=0.2,0.3",
+            "--jobs",
+            "1",
+            "--quiet",
+            "--force",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("csbdem runs");
+    let csv = std::fs::read_to_string(dir.join("sweep.csv")).expect("sweep.csv");
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3, "{csv}\n{}", stderr(&o));
+    assert!(rows[1].ends_with("point_00_rsc=0.2"), "{csv}");
+    assert!(
+        rows[2].contains(",false,")
+            && rows[2].contains("cannot create the output folder")
+            && rows[2].ends_with(','),
+        "{csv}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&blocked).expect("still a file"),
+        "a file where the point's folder would be"
+    );
+}
+
 /// `--param` with a key given twice is bad input: only the last values would run, while
 /// `sweep.csv` reported the first.
 #[test]

@@ -553,13 +553,13 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
         let mean_d = if n > 0 { 2.0 * sum / n as f64 } else { 0.0 };
         (mean_d, (volume > 0.0).then(|| mass / volume))
     };
-    // the density the balls' masses were made with: the scenario's, or, for balls from a
-    // sample (whose scenario states none), their masses over their volumes
-    let inertial_density = s
-        .bodies
-        .density
-        .map(|d| s.motion.inertial_density(d))
-        .or(ball_density);
+    // the density the balls' masses were made with: for balls from a sample, their masses
+    // over their volumes (the sample's density and scaling, whatever this scenario states);
+    // otherwise the scenario's
+    let inertial_density = match (&s.bodies.sample, s.bodies.density) {
+        (None, Some(d)) => Some(s.motion.inertial_density(d)),
+        _ => ball_density,
+    };
     let mut report = sim.world.resource_mut::<Report>();
     if let Some(r) = &result {
         report.set("elastic_modulus_pa", r.elastic_modulus_pa);

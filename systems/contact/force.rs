@@ -539,14 +539,19 @@ fn hooke_block<const ROTATION: bool>(
     for group in groups.by_ref() {
         // the rows were listed above in increasing order, each below the block's length
         let rows = TouchingGroup([group[0], group[1], group[2], group[3]]);
+        // SAFETY (both calls): the rows were listed above in increasing order, each below
+        // the block's length; `block` was checked for this block's `ends`, `separations` and
+        // `out`, and its balls for `balls`
         #[cfg(target_arch = "x86_64")]
         if let Some(avx2) = avx2 {
-            lanes_avx2::hooke_ball_group::<ROTATION>(
-                avx2, ball_ball, balls, dt, rows, block, &mut out,
-            );
+            unsafe {
+                lanes_avx2::hooke_ball_group::<ROTATION>(
+                    avx2, ball_ball, balls, dt, rows, block, &mut out,
+                )
+            };
             continue;
         }
-        hooke_ball_group::<F64s, ROTATION>(ball_ball, balls, dt, rows, block, &mut out);
+        unsafe { hooke_ball_group::<F64s, ROTATION>(ball_ball, balls, dt, rows, block, &mut out) };
     }
     for &i in groups.remainder() {
         let (e, g) = (ends[i], separations[i]);
@@ -738,6 +743,8 @@ fn separation(
 
 /// Rows per block of [`for_each_block`].
 const BLOCK: usize = 64;
+// the Hooke block's list of carrying rows masks its index with `BLOCK - 1`
+const _: () = assert!(BLOCK.is_power_of_two());
 
 /// Runs `block` on every block of [`BLOCK`] rows of the table, in tasks of
 /// [`ROWS_PER_TASK`] rows; each row writes only its own outputs, so neither the task size
@@ -1217,8 +1224,14 @@ pub(super) struct TouchingGroup([usize; LANES]);
 ///
 /// The rows and balls were checked once for the block ([`CheckedBlock`], [`TouchingGroup`]),
 /// not for each group ([`BallsInColumns`] says what that saved).
+///
+/// # Safety
+/// `rows` increase strictly and lie below the block's length (a [`TouchingGroup`] of this
+/// block's partition); `block` was made for this block's rows and `out`, from a
+/// [`BallsInColumns`] checked against `balls`. The types carry these checks; they do not tie
+/// them to the columns passed beside them.
 #[inline(always)]
-pub(super) fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
+pub(super) unsafe fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     p: &hooke_history::HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
@@ -1226,6 +1239,10 @@ pub(super) fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     CheckedBlock { ends, separations }: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
+    debug_assert!(
+        rows.windows(2).all(|w| w[0] < w[1]) && rows[LANES - 1] < ends.len(),
+        "a group's rows increase inside its block"
+    );
     // SAFETY (each `get_unchecked` on a row): every row is below the block's length, which
     // every column of the block has (`CheckedBlock`, `TouchingGroup`)
     let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });

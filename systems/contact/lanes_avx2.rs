@@ -35,8 +35,11 @@ pub fn detect() -> Option<Detected> {
 }
 
 /// [`super::force::hooke_ball_group`] on AVX2 registers.
+///
+/// # Safety
+/// As [`super::force::hooke_ball_group`]'s.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn hooke_ball_group<const ROTATION: bool>(
+pub(super) unsafe fn hooke_ball_group<const ROTATION: bool>(
     _avx2: Detected,
     p: &HookeHistoryParams,
     balls: &BallColumns,
@@ -45,12 +48,14 @@ pub(super) fn hooke_ball_group<const ROTATION: bool>(
     block: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
-    // SAFETY: `Detected` exists only where the processor has AVX2
+    // SAFETY: `Detected` exists only where the processor has AVX2; the rest is the caller's
     unsafe { hooke_ball_group_avx2::<ROTATION>(p, balls, dt, rows, block, out) }
 }
 
+/// # Safety
+/// As [`super::force::hooke_ball_group`]'s, on a processor with AVX2.
 #[target_feature(enable = "avx2")]
-fn hooke_ball_group_avx2<const ROTATION: bool>(
+unsafe fn hooke_ball_group_avx2<const ROTATION: bool>(
     p: &HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
@@ -58,7 +63,8 @@ fn hooke_ball_group_avx2<const ROTATION: bool>(
     block: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
-    super::force::hooke_ball_group::<Avx2, ROTATION>(p, balls, dt, rows, block, out);
+    // SAFETY: the caller's
+    unsafe { super::force::hooke_ball_group::<Avx2, ROTATION>(p, balls, dt, rows, block, out) };
 }
 
 /// [`super::force::separations_on`] on AVX2 registers.
