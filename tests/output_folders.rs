@@ -14,6 +14,19 @@ fn scenario() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/two_ball_csb.toml")
 }
 
+/// `csbdem sweep` of the two-ball scenario over `rsc` 0.2 and 0.3, with `extra` arguments,
+/// one point at a time, forced into `dir`.
+fn sweep_rsc(dir: &Path, extra: &[&str]) -> Command {
+    let mut c = bin();
+    c.arg("sweep")
+        .arg(scenario())
+        .args(["--param", "contact.ball_ball.rsc=0.2,0.3"])
+        .args(extra)
+        .args(["--jobs", "1", "--quiet", "--force", "--out"])
+        .arg(dir);
+    c
+}
+
 /// A fresh, empty folder for one test.
 fn scratch(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("output-folders-{name}"));
@@ -164,21 +177,7 @@ fn a_sweep_point_whose_folder_cannot_be_made_names_none() {
     let dir = scratch("sweep-no-folder");
     let blocked = dir.join("point_01_rsc=0.3");
     std::fs::write(&blocked, "a file where the point's folder would be").expect("a file");
-    let o = bin()
-        .arg("sweep")
-        .arg(scenario())
-        .args([
-            "--param",
-            "contact.ball_ball.rsc=0.2,0.3",
-            "--jobs",
-            "1",
-            "--quiet",
-            "--force",
-            "--out",
-        ])
-        .arg(&dir)
-        .output()
-        .expect("csbdem runs");
+    let o = sweep_rsc(&dir, &[]).output().expect("csbdem runs");
     let csv = std::fs::read_to_string(dir.join("sweep.csv")).expect("sweep.csv");
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows.len(), 3, "{csv}\n{}", stderr(&o));
@@ -369,26 +368,18 @@ fn bad_input_to_calibrate_and_study_exits_2() {
 #[test]
 fn an_interrupted_sweep_writes_its_table_and_checkpoints() {
     let dir = scratch("sweep-interrupted");
-    let child = bin()
-        .arg("sweep")
-        .arg(scenario())
-        .args([
-            "--param",
-            "contact.ball_ball.rsc=0.2,0.3",
+    let child = sweep_rsc(
+        &dir,
+        &[
             "--set",
             "stage.reload.until={ steps = 1000000000 }",
             "--set",
             "stage.reload.record=[]",
-            "--jobs",
-            "1",
-            "--quiet",
-            "--force",
-            "--out",
-        ])
-        .arg(&dir)
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("csbdem starts");
+        ],
+    )
+    .stderr(std::process::Stdio::piped())
+    .spawn()
+    .expect("csbdem starts");
     // the first point's first stage has ended: it is running its long stage
     let start = std::time::Instant::now();
     while !std::fs::read_dir(&dir)
