@@ -415,6 +415,13 @@ fn an_interrupted_sweep_writes_its_table_and_checkpoints() {
         csv.contains("interrupted"),
         "the points' rows say what became of them: {csv}"
     );
+    // the running point names the folder it wrote its checkpoint in, the one not started none
+    let rows: Vec<&str> = csv.lines().collect();
+    assert!(rows[1].ends_with("point_00_rsc=0.2"), "{csv}");
+    assert!(
+        rows[2].contains("not run: the sweep was interrupted") && rows[2].ends_with(','),
+        "{csv}"
+    );
     let checkpoints = std::fs::read_dir(&dir)
         .expect("the folder")
         .filter(|e| {
