@@ -52,6 +52,13 @@ pub fn expected_ball_count(spec: &PackSpec) -> f64 {
     (1.0 - spec.porosity) * spec.box_edge.powi(3) / (4.0 / 3.0 * std::f64::consts::PI * mean_r3)
 }
 
+/// The volume of a ball of radius `r`, `4/3 pi r^3`, m^3 (porosity, packing counts, the
+/// density a sample's masses carry).
+#[inline]
+pub fn sphere_volume(r: f64) -> f64 {
+    4.0 / 3.0 * std::f64::consts::PI * r.powi(3)
+}
+
 /// Final radii drawn until their volume reaches `(1 - n) L^3` (the last ball is the one that
 /// crosses it, if that is closer to the target than stopping before it).
 pub fn draw_radii(spec: &PackSpec, rng: &mut SimRng) -> Vec<f64> {
@@ -61,7 +68,7 @@ pub fn draw_radii(spec: &PackSpec, rng: &mut SimRng) -> Vec<f64> {
     let mut volume = 0.0;
     loop {
         let r = rng.range(a, b);
-        let v = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        let v = sphere_volume(r);
         if volume + v > target {
             if volume + v - target < target - volume {
                 radii.push(r);
@@ -268,10 +275,7 @@ fn grow_radii(world: &mut World) {
 /// Porosity of balls in a box: `1 - sum(4/3 pi R^3) / L^3` (overlaps not subtracted, as PFC).
 pub fn porosity(world: &mut World, box_volume: f64) -> f64 {
     let mut q = world.query_filtered::<&Radius, With<Ball>>();
-    let v: f64 = q
-        .iter(world)
-        .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.0.powi(3))
-        .sum();
+    let v: f64 = q.iter(world).map(|r| sphere_volume(r.0)).sum();
     1.0 - v / box_volume
 }
 
@@ -370,10 +374,7 @@ mod tests {
         let spec = paper(3.0);
         let mut rng = SimRng::seeded(7);
         let radii = draw_radii(&spec, &mut rng);
-        let v: f64 = radii
-            .iter()
-            .map(|r| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3))
-            .sum();
+        let v: f64 = radii.iter().map(|&r| sphere_volume(r)).sum();
         let n = 1.0 - v / 1e-6;
         assert!((n - 0.32).abs() < 1e-3, "porosity {n}");
         let a = place(&spec, &radii, &mut SimRng::seeded(1));

@@ -15,7 +15,7 @@ use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::output::recorders::{RecorderPlugin, Recorders};
 use crate::systems::output::report::Report;
 use crate::systems::packing::{
-    bond_contacts, coordination_number, expected_ball_count, start_packing,
+    bond_contacts, coordination_number, expected_ball_count, sphere_volume, start_packing,
 };
 
 /// The law a file entry describes.
@@ -544,12 +544,11 @@ pub fn analyse_uniaxial(sim: &mut Simulation, s: &Scenario) {
         });
     let (mean_d, ball_density) = {
         let mut q = sim.world.query_filtered::<(&Radius, &Mass), With<Ball>>();
-        let (sum, mass, volume, n) =
-            q.iter(&sim.world)
-                .fold((0.0, 0.0, 0.0, 0usize), |(a, m, v, n), (r, mass)| {
-                    let volume = 4.0 / 3.0 * std::f64::consts::PI * r.0.powi(3);
-                    (a + r.0, m + mass.0, v + volume, n + 1)
-                });
+        let (sum, mass, volume, n) = q
+            .iter(&sim.world)
+            .fold((0.0, 0.0, 0.0, 0usize), |(a, m, v, n), (r, mass)| {
+                (a + r.0, m + mass.0, v + sphere_volume(r.0), n + 1)
+            });
         let mean_d = if n > 0 { 2.0 * sum / n as f64 } else { 0.0 };
         (mean_d, (volume > 0.0).then(|| mass / volume))
     };

@@ -537,7 +537,6 @@ fn hooke_block<const ROTATION: bool>(
     let block = CheckedBlock::new(balls_checked, ends, separations, &out);
     let mut groups = touching[..count].chunks_exact(LANES);
     for group in groups.by_ref() {
-        // the rows were listed above in increasing order, each below the block's length
         let rows = TouchingGroup([group[0], group[1], group[2], group[3]]);
         // SAFETY (both calls): the rows were listed above in increasing order, each below
         // the block's length; `block` was checked for this block's `ends`, `separations` and
