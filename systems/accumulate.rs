@@ -11,6 +11,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::broadphase::{BallRun, ContactAdjacency};
+use super::contact::row_bits::RowBits;
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::ModelFeatures;
@@ -302,19 +303,18 @@ pub fn add_run_rows<const ROTATION: bool>(
 #[inline(always)]
 pub fn add_run_rows_at<const ROTATION: bool>(
     (ends, cforce, cmoment): TableRows,
-    at: &[usize],
+    at: RowBits,
     run: &BallRun,
     force: &mut [Force],
     torque: &mut [Torque],
 ) {
     let len = ends.len();
+    // one test for every row of the three columns
     assert!(
-        cforce.len() == len && cmoment.len() == len,
-        "the rows' columns have one length"
+        cforce.len() == len && cmoment.len() == len && at.below(len),
+        "the rows are in the block's columns"
     );
-    let rows = at.iter().map(|&i| {
-        // one test for the three columns
-        assert!(i < len, "row {i} of {len}");
+    let rows = at.map(|i| {
         // SAFETY: `i` is below `len`, the length of all three columns (checked above)
         unsafe {
             (
@@ -597,22 +597,25 @@ mod tests {
                 for run in &adj.runs {
                     let balls = run.balls_start as usize..run.balls_end as usize;
                     let (fb, tb) = (&mut f[balls.clone()], &mut t[balls]);
-                    let rows = run.rows_start as usize..run.rows_end as usize;
-                    let table = (
-                        &ends[rows.clone()],
-                        &force[rows.clone()],
-                        &moments[rows.clone()],
-                    );
-                    let at: Vec<usize> = kept
-                        .iter()
-                        .filter(|&&i| rows.contains(&i))
-                        .map(|&i| i - rows.start)
-                        .collect();
-                    match (only_kept, rotation) {
-                        (true, true) => add_run_rows_at::<true>(table, &at, run, fb, tb),
-                        (true, false) => add_run_rows_at::<false>(table, &at, run, fb, tb),
-                        (false, true) => add_run_rows::<true>(table, run, fb, tb),
-                        (false, false) => add_run_rows::<false>(table, run, fb, tb),
+                    // block by block, as the kernel adds them
+                    let (start, end) = (run.rows_start as usize, run.rows_end as usize);
+                    for from in (start..end).step_by(RowBits::CAPACITY) {
+                        let rows = from..(from + RowBits::CAPACITY).min(end);
+                        let table = (
+                            &ends[rows.clone()],
+                            &force[rows.clone()],
+                            &moments[rows.clone()],
+                        );
+                        let at = kept
+                            .iter()
+                            .filter(|&&i| rows.contains(&i))
+                            .fold(RowBits::default(), |at, &i| at.with(i - rows.start));
+                        match (only_kept, rotation) {
+                            (true, true) => add_run_rows_at::<true>(table, at, run, fb, tb),
+                            (true, false) => add_run_rows_at::<false>(table, at, run, fb, tb),
+                            (false, true) => add_run_rows::<true>(table, run, fb, tb),
+                            (false, false) => add_run_rows::<false>(table, run, fb, tb),
+                        }
                     }
                 }
                 let forces = f.iter().map(|x| bits(x.0));

@@ -16,6 +16,7 @@ use super::lanes::{F64s, LANES, LaneMask, Lanes, each};
 #[cfg(target_arch = "x86_64")]
 use super::lanes_avx2;
 use super::model::{ContactModel, ContactModels};
+use super::row_bits::RowBits;
 use super::stiffness::PairSize;
 use super::{compression_softening_bond, hooke_history, linear, linear_contact_bond, shear};
 use crate::components::*;
@@ -416,7 +417,7 @@ fn linear_normal_block(
     scratch: &mut BlockScratch,
     out: BlockOutputs,
 ) -> Carrying {
-    let (separations, _) =
+    let (separations, ..) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, g) in separations.iter().enumerate() {
         let apart = g.overlap < 0.0;
@@ -448,7 +449,7 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) -> Carrying {
-    let (separations, _) =
+    let (separations, ..) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
     for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
         contact::<SHEAR, ROTATION, VISCOUS>(
@@ -515,32 +516,25 @@ fn hooke_block<const ROTATION: bool>(
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) -> Carrying {
-    let (separations, balls_checked) =
+    let (separations, balls_checked, classes) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2);
-    let (touching, carrying) = (&mut scratch.touching, &mut scratch.carrying);
-    let (mut count, mut carrying_len) = (0, 0);
-    for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
-        // a row is listed whatever it carries, and counted where it may carry a force; the
-        // mask keeps the index in the array (the count is at most `i`) without a check
-        carrying[carrying_len & (BLOCK - 1)] = i;
-        if !e.is_wall() && g.overlap >= 0.0 {
-            touching[count] = i;
-            count += 1;
-            carrying_len += 1;
-        } else {
-            let p = if e.is_wall() { ball_wall } else { ball_ball };
-            let carries =
-                hooke_history_contact::<ROTATION>(p, balls, walls, dt, *e, *g, out.row(i));
-            carrying_len += carries as usize;
+    // the gaps carry nothing; walls that touch (and overlaps gone NaN) go one at a time
+    out.clear_rows::<true, ROTATION>(classes.apart, separations);
+    let mut carrying = classes.touching;
+    for i in RowBits::first(ends.len()).minus(classes.touching.union(classes.apart)) {
+        let (e, g) = (ends[i], separations[i]);
+        let p = if e.is_wall() { ball_wall } else { ball_ball };
+        if hooke_history_contact::<ROTATION>(p, balls, walls, dt, e, g, out.row(i)) {
+            carrying = carrying.with(i);
         }
     }
     let block = CheckedBlock::new(balls_checked, ends, separations, &out);
-    let mut groups = touching[..count].chunks_exact(LANES);
-    for group in groups.by_ref() {
-        let rows = TouchingGroup([group[0], group[1], group[2], group[3]]);
-        // SAFETY (both calls): the rows were listed above in increasing order, each below
-        // the block's length; `block` was checked for this block's `ends`, `separations` and
-        // `out`, and its balls for `balls`
+    let mut touching = classes.touching;
+    while touching.count() >= LANES {
+        let rows = TouchingGroup(std::array::from_fn(|_| touching.take_lowest()));
+        // SAFETY (both calls): the rows come out of the block's classes in increasing
+        // order, each below the block's length; `block` was checked for this block's
+        // `ends`, `separations` and `out`, and its balls for `balls`
         #[cfg(target_arch = "x86_64")]
         if let Some(avx2) = avx2 {
             unsafe {
@@ -552,11 +546,11 @@ fn hooke_block<const ROTATION: bool>(
         }
         unsafe { hooke_ball_group::<F64s, ROTATION>(ball_ball, balls, dt, rows, block, &mut out) };
     }
-    for &i in groups.remainder() {
+    for i in touching {
         let (e, g) = (ends[i], separations[i]);
         hooke_history_contact::<ROTATION>(ball_ball, balls, walls, dt, e, g, out.row(i));
     }
-    Some(carrying_len)
+    Some(carrying)
 }
 
 /// Which registers the kernel's lanes use on this processor, for reports: `avx2`, or
@@ -603,20 +597,44 @@ fn block_separations<'b>(
     ends: &[ContactEnds],
     buffer: &'b mut [Separation; BLOCK],
     avx2: Avx2,
-) -> (&'b [Separation], BallsInColumns) {
+) -> (&'b [Separation], BallsInColumns, RowClasses) {
     let separations = &mut buffer[..ends.len()];
     #[cfg(target_arch = "x86_64")]
     if let Some(avx2) = avx2 {
-        let checked = lanes_avx2::separations(avx2, balls, walls, ends, separations);
-        return (separations, checked);
+        let (checked, classes) = lanes_avx2::separations(avx2, balls, walls, ends, separations);
+        return (separations, checked, classes);
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = avx2;
     let checked = BallsInColumns::check(balls, ends);
-    for (g, e) in separations.iter_mut().zip(ends) {
+    let mut classes = RowClasses::default();
+    for (i, (g, e)) in separations.iter_mut().zip(ends).enumerate() {
         *g = separation(balls, walls, *e);
+        classes.add(i, *e, g.overlap);
     }
-    (separations, checked)
+    (separations, checked, classes)
+}
+
+/// A block's rows by what the Hooke kernel does with them, sorted where the separations are
+/// found: a four of ball-ball rows from its lanes' compares, other rows one at a time. Rows
+/// in neither set are walls that touch and overlaps gone NaN. Every row is below the block's
+/// length (the block's rows are at most [`RowBits::CAPACITY`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct RowClasses {
+    /// Ball-ball rows that touch (`overlap >= 0`): the law's lanes take them.
+    touching: RowBits,
+    /// Rows whose bodies are apart (`overlap < 0`): cleared, they carry nothing.
+    apart: RowBits,
+}
+
+impl RowClasses {
+    /// Adds row `i` on its own.
+    #[inline(always)]
+    fn add(&mut self, i: usize, e: ContactEnds, overlap: f64) {
+        let touching = !e.is_wall() & (overlap >= 0.0);
+        self.touching = self.touching.union(RowBits::placed(touching as u32, i));
+        self.apart = self.apart.union(RowBits::placed((overlap < 0.0) as u32, i));
+    }
 }
 
 /// The proof that every ball the rows of a block name lies in the ball columns, which have
@@ -658,9 +676,10 @@ impl BallsInColumns {
     }
 }
 
-/// [`separation`] of every row of `ends` into `out`, the rows of each four that are all
-/// ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one at a
-/// time: the same bits. The balls are checked once for the block ([`BallsInColumns`]).
+/// [`separation`] of every row of a block's `ends` into `out`, the rows of each four that
+/// are all ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one
+/// at a time: the same bits. The balls are checked once for the block ([`BallsInColumns`]),
+/// and the rows sorted for the Hooke kernel ([`RowClasses`]).
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
 pub(super) fn separations_on<L: Lanes>(
@@ -668,18 +687,23 @@ pub(super) fn separations_on<L: Lanes>(
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     out: &mut [Separation],
-) -> BallsInColumns {
-    assert!(out.len() == ends.len(), "a separation for each row");
+) -> (BallsInColumns, RowClasses) {
+    assert!(
+        out.len() == ends.len() && ends.len() <= RowBits::CAPACITY,
+        "a separation for each row of a block"
+    );
     let checked = BallsInColumns::check(balls, ends);
+    let mut classes = RowClasses::default();
     let mut fours = ends.chunks_exact(LANES);
     let mut outs = out.chunks_exact_mut(LANES);
-    for (four, out) in fours.by_ref().zip(outs.by_ref()) {
+    for (k, (four, out)) in fours.by_ref().zip(outs.by_ref()).enumerate() {
         let [e0, e1, e2, e3] = four else {
             unreachable!("chunks of four")
         };
         if (e0.b | e1.b | e2.b | e3.b) & WALL_BIT != 0 {
-            for (g, e) in out.iter_mut().zip(four) {
+            for (j, (g, e)) in out.iter_mut().zip(four).enumerate() {
                 *g = separation(balls, walls, *e);
+                classes.add(LANES * k + j, *e, g.overlap);
             }
             continue;
         }
@@ -706,15 +730,22 @@ pub(super) fn separations_on<L: Lanes>(
                 &mut o3.normal,
             ],
         );
+        let zero = L::splat(0.0);
+        classes.touching =
+            (classes.touching).union(RowBits::placed(overlap.ge(zero).bits(), LANES * k));
+        classes.apart = (classes.apart).union(RowBits::placed(zero.gt(overlap).bits(), LANES * k));
         let overlap = overlap.to_array();
         for (g, v) in [o0, o1, o2, o3].into_iter().zip(overlap) {
             g.overlap = v;
         }
     }
-    for (g, e) in outs.into_remainder().iter_mut().zip(fours.remainder()) {
+    let done = ends.len() - fours.remainder().len();
+    let rest = outs.into_remainder().iter_mut().zip(fours.remainder());
+    for (j, (g, e)) in rest.enumerate() {
         *g = separation(balls, walls, *e);
+        classes.add(done + j, *e, g.overlap);
     }
-    checked
+    (checked, classes)
 }
 
 /// A contact's normal and overlap; a wall without a snapshot (removed) is infinitely far.
@@ -742,8 +773,8 @@ fn separation(
 
 /// Rows per block of [`for_each_block`].
 const BLOCK: usize = 64;
-// the Hooke block's list of carrying rows masks its index with `BLOCK - 1`
-const _: () = assert!(BLOCK.is_power_of_two());
+// the Hooke block sorts its rows as the bits of one word
+const _: () = assert!(BLOCK <= RowBits::CAPACITY);
 
 /// Runs `block` on every block of [`BLOCK`] rows of the table, in tasks of
 /// [`ROWS_PER_TASK`] rows; each row writes only its own outputs, so neither the task size
@@ -789,12 +820,10 @@ fn for_each_block(
 fn blocks_in_order(
     columns: ContactColumns,
     block: &impl Fn(&[ContactEnds], &[ContactStiffness], &mut BlockScratch, BlockOutputs) -> Carrying,
-    mut after: impl FnMut(&[ContactEnds], &[ContactForce], &[ContactMoments], Option<&[usize]>),
+    mut after: impl FnMut(&[ContactEnds], &[ContactForce], &[ContactMoments], Carrying),
 ) {
     let mut scratch = BlockScratch {
         separations: [Separation::default(); BLOCK],
-        touching: [0; BLOCK],
-        carrying: [0; BLOCK],
     };
     let n = columns.ends.len();
     for start in (0..n).step_by(BLOCK) {
@@ -812,7 +841,6 @@ fn blocks_in_order(
                 moments: &mut columns.moments[rows.clone()],
             },
         );
-        let carrying = carrying.map(|len| &scratch.carrying[..len]);
         after(
             ends,
             &columns.force[rows.clone()],
@@ -888,18 +916,14 @@ fn run_adding<const ROTATION: bool>(
 struct BlockScratch {
     /// Each row's separation.
     separations: [Separation; BLOCK],
-    /// Rows of the block whose contact goes through lanes.
-    touching: [usize; BLOCK],
-    /// The rows that may carry a force or a moment, in row order, where the block's kernel
-    /// lists them ([`Carrying`]): the others are gaps, whose outputs are stored as +0.0.
-    carrying: [usize; BLOCK],
 }
 
-/// What a block's kernel returns: how many rows it listed in [`BlockScratch::carrying`], so
-/// that the adding pass leaves out the others, or `None` where every row may carry a force
-/// (a bond pulls across a gap). A kernel that returns `None` pays nothing for the list: its
-/// block is inlined into the loop, so the adding pass's choice is made when compiling.
-type Carrying = Option<usize>;
+/// What a block's kernel returns: the rows that may carry a force or a moment, so that the
+/// adding pass leaves out the others (gaps, whose outputs are stored as +0.0), or `None`
+/// where every row may carry a force (a bond pulls across a gap). A kernel that returns
+/// `None` pays nothing for the set: its block is inlined into the loop, so the adding
+/// pass's choice is made when compiling.
+type Carrying = Option<RowBits>;
 
 /// The output columns of one block's rows.
 pub(super) struct BlockOutputs<'a> {
@@ -921,6 +945,33 @@ impl BlockOutputs<'_> {
             self.force.len(),
             self.moments.len(),
         ]
+    }
+    /// [`ContactOutputs::clear`] on the rows `rows`, with their `separations`: the columns'
+    /// lengths are checked once, not for each row.
+    #[inline(always)]
+    fn clear_rows<const SHEAR: bool, const ROTATION: bool>(
+        &mut self,
+        rows: RowBits,
+        separations: &[Separation],
+    ) {
+        let len = separations.len();
+        assert!(
+            rows.below(len) && self.lengths().iter().all(|&l| l == len),
+            "the rows are in the block's columns"
+        );
+        for i in rows {
+            // SAFETY: `i` is below `len`, the length of every column (checked above)
+            unsafe {
+                let mut row = ContactOutputs {
+                    state: self.state.get_unchecked_mut(i),
+                    reading: self.reading.get_unchecked_mut(i),
+                    fs: &mut self.shear.get_unchecked_mut(i).0,
+                    force: &mut self.force.get_unchecked_mut(i).0,
+                    moments: self.moments.get_unchecked_mut(i),
+                };
+                row.clear::<SHEAR, ROTATION>(separations.get_unchecked(i).overlap);
+            }
+        }
     }
     /// The outputs of row `i` of the block.
     #[inline(always)]
@@ -1212,7 +1263,8 @@ impl<'b> CheckedBlock<'b> {
 }
 
 /// [`LANES`] touching ball-ball rows of a block, increasing, each below the block's length:
-/// made only by [`hooke_block`]'s partition, which lists the rows in that order.
+/// made only by [`hooke_block`], which takes them from the block's [`RowClasses`] in that
+/// order.
 #[derive(Clone, Copy)]
 pub(super) struct TouchingGroup([usize; LANES]);
 
@@ -1226,7 +1278,7 @@ pub(super) struct TouchingGroup([usize; LANES]);
 ///
 /// # Safety
 /// `rows` increase strictly and lie below the block's length (a [`TouchingGroup`] of this
-/// block's partition); `block` was made for this block's rows and `out`, from a
+/// block's classes); `block` was made for this block's rows and `out`, from a
 /// [`BallsInColumns`] checked against `balls`. The types carry these checks; they do not tie
 /// them to the columns passed beside them.
 #[inline(always)]
@@ -1899,10 +1951,18 @@ mod tests {
         s.position[1] = s.position[0];
         s.position[9].0.y = f64::NAN;
         let (balls, walls) = bodies(&s);
+        // block by block, as the kernels run them; the one-row-at-a-time path's classes too
         let seps = |ends: &[ContactEnds]| {
             let mut out = vec![Separation::default(); ends.len()];
-            lanes_avx2::separations(avx2, &balls, &walls, ends, &mut out);
-            out
+            let mut classes = Vec::new();
+            for (e, o) in ends.chunks(BLOCK).zip(out.chunks_mut(BLOCK)) {
+                let (_, on_lanes) = lanes_avx2::separations(avx2, &balls, &walls, e, o);
+                let mut buffer = [Separation::default(); BLOCK];
+                let (.., one_at_a_time) = block_separations(&balls, &walls, e, &mut buffer, None);
+                assert_eq!(on_lanes, one_at_a_time);
+                classes.push(on_lanes);
+            }
+            (out, classes)
         };
         let sep_bits =
             |g: &Separation| (g.normal.to_array().map(f64::to_bits), g.overlap.to_bits());
@@ -1919,15 +1979,29 @@ mod tests {
             }
         }
         let mut in_fours = 0;
+        let mut seen = [0; 3];
         for start in 0..LANES {
             let ends = &table[start..];
-            for (row, (g, e)) in seps(ends).iter().zip(ends).enumerate() {
+            let (out, classes) = seps(ends);
+            for (row, (g, e)) in out.iter().zip(ends).enumerate() {
                 let one = separation(&balls, &walls, *e);
                 assert_eq!(
                     sep_bits(g),
                     sep_bits(&one),
                     "offset {start}, row {row}: {e:?}"
                 );
+                // the class the Hooke kernel gives the row
+                let (c, i) = (classes[row / BLOCK], row % BLOCK);
+                let touching = !e.is_wall() && one.overlap >= 0.0;
+                assert_eq!(c.touching.contains(i), touching, "row {row}: {e:?}");
+                assert_eq!(c.apart.contains(i), one.overlap < 0.0, "row {row}: {e:?}");
+                seen[if touching {
+                    0
+                } else if one.overlap < 0.0 {
+                    1
+                } else {
+                    2
+                }] += 1;
             }
             in_fours += ends
                 .chunks_exact(LANES)
@@ -1935,6 +2009,11 @@ mod tests {
                 .count();
         }
         assert!(in_fours > 10, "{in_fours}");
+        assert!(
+            seen.iter().all(|&k| k > 0),
+            "touching, apart, neither: {seen:?}"
+        );
+        assert!(table.len() > BLOCK, "{} rows", table.len());
         let coincident = separation(&balls, &walls, ContactEnds { a: 0, b: 1 });
         assert_eq!(
             (coincident.normal, coincident.overlap),

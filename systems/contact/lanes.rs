@@ -47,6 +47,8 @@ pub trait Lanes:
     fn abs(self) -> Self;
     /// Where `self > rhs` (false for NaN).
     fn gt(self, rhs: Self) -> Self::Mask;
+    /// Where `self >= rhs` (false for NaN).
+    fn ge(self, rhs: Self) -> Self::Mask;
     /// Where `self != rhs` (IEEE: true for NaN, `-0.0 == 0.0`).
     fn ne(self, rhs: Self) -> Self::Mask;
     /// Where the lane is finite (`f64::is_finite`).
@@ -179,6 +181,10 @@ impl Lanes for F64s {
     #[inline(always)]
     fn gt(self, rhs: Self) -> Mask {
         mask(|l| self.0[l] > rhs.0[l])
+    }
+    #[inline(always)]
+    fn ge(self, rhs: Self) -> Mask {
+        mask(|l| self.0[l] >= rhs.0[l])
     }
     #[inline(always)]
     fn ne(self, rhs: Self) -> Mask {
@@ -403,6 +409,10 @@ pub(super) mod tests {
         assert_eq!(L::splat(0.0).gt(L::splat(0.0)).bits(), 0);
         assert_eq!(L::splat(0.0).gt(L::splat(-0.0)).bits(), 0);
         assert_eq!(L::splat(1e-300).gt(L::splat(0.0)).bits(), 0b1111);
+        // `>=` is false for NaN, and -0.0 is not below +0.0
+        assert_eq!(nan.ge(L::splat(1.0)).bits(), 0b1011);
+        assert_eq!(L::splat(-0.0).ge(L::splat(0.0)).bits(), 0b1111);
+        assert_eq!(L::splat(-1e-300).ge(L::splat(0.0)).bits(), 0);
         assert_eq!(
             (-L::splat(0.0)).to_array()[0].to_bits(),
             (-0.0f64).to_bits()

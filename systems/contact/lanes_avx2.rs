@@ -17,7 +17,8 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 use glam::DVec3;
 
 use super::force::{
-    BallColumns, BallsInColumns, BlockOutputs, CheckedBlock, TouchingGroup, WallSnapshot,
+    BallColumns, BallsInColumns, BlockOutputs, CheckedBlock, RowClasses, TouchingGroup,
+    WallSnapshot,
 };
 use super::geometry::Separation;
 use super::hooke_history::HookeHistoryParams;
@@ -74,7 +75,7 @@ pub(super) fn separations(
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     out: &mut [Separation],
-) -> BallsInColumns {
+) -> (BallsInColumns, RowClasses) {
     // SAFETY: `Detected` exists only where the processor has AVX2
     unsafe { separations_avx2(balls, walls, ends, out) }
 }
@@ -85,7 +86,7 @@ fn separations_avx2(
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
     out: &mut [Separation],
-) -> BallsInColumns {
+) -> (BallsInColumns, RowClasses) {
     super::force::separations_on::<Avx2>(balls, walls, ends, out)
 }
 
@@ -189,6 +190,10 @@ impl Lanes for Avx2 {
     #[inline(always)]
     fn gt(self, rhs: Self) -> Avx2Mask {
         self.compare::<_CMP_GT_OQ>(rhs)
+    }
+    #[inline(always)]
+    fn ge(self, rhs: Self) -> Avx2Mask {
+        self.compare::<_CMP_GE_OQ>(rhs)
     }
     #[inline(always)]
     fn ne(self, rhs: Self) -> Avx2Mask {

@@ -11,6 +11,7 @@ pub mod lanes_avx2;
 pub mod linear;
 pub mod linear_contact_bond;
 pub mod model;
+pub mod row_bits;
 pub mod shear;
 pub mod stiffness;
 
