@@ -75,19 +75,34 @@ fn translate(p: &mut DVec3, v: &mut DVec3, f: DVec3, m: f64, free: bool, k: Kick
 }
 
 /// [`damped`] on lanes, operation for operation: the same bits.
+///
+/// No closures here: a closure is a function of its own, compiled without the AVX2 of the
+/// function it is called from, and where the compiler kept it out of line each lane
+/// operation in it became a call. That made the paper scene's integration, the one with
+/// local damping, 5x slower than one ball at a time (docs/performance.md, "Twenty-sixth
+/// session").
 #[inline(always)]
 fn damped_lanes<L: Lanes>(f: Vec3s<L>, v: Vec3s<L>, alpha: f64) -> Vec3s<L> {
-    let (zero, alpha) = (L::splat(0.0), L::splat(alpha));
-    let sign = |x: L| {
-        x.gt(zero)
-            .select(L::splat(1.0), zero.gt(x).select(L::splat(-1.0), zero))
-    };
-    let one = |f: L, v: L| f - alpha * f.abs() * sign(v);
+    let alpha = L::splat(alpha);
     Vec3s {
-        x: one(f.x, v.x),
-        y: one(f.y, v.y),
-        z: one(f.z, v.z),
+        x: damped_lane(f.x, v.x, alpha),
+        y: damped_lane(f.y, v.y, alpha),
+        z: damped_lane(f.z, v.z, alpha),
     }
+}
+
+/// One component of [`damped_lanes`].
+#[inline(always)]
+fn damped_lane<L: Lanes>(f: L, v: L, alpha: L) -> L {
+    f - alpha * f.abs() * sign_lanes(v)
+}
+
+/// `damped`'s sign of each lane: 1, -1, or 0 (for zeros and NaN).
+#[inline(always)]
+fn sign_lanes<L: Lanes>(x: L) -> L {
+    let zero = L::splat(0.0);
+    x.gt(zero)
+        .select(L::splat(1.0), zero.gt(x).select(L::splat(-1.0), zero))
 }
 
 /// Where each of four balls is free.
@@ -183,10 +198,10 @@ impl LaneWork for Translation<'_> {
                 .to_array()
                 .into_iter()
                 .fold(largest, f64::max);
-            let rest = [pos.y, pos.z, vel.x, vel.y, vel.z];
-            let all = rest
-                .iter()
-                .fold(pos.x.is_finite(), |ok, c| ok.and(c.is_finite()));
+            // no closure over lanes ([`damped_lanes`] says why)
+            let all = pos.x.is_finite().and(pos.y.is_finite());
+            let all = all.and(pos.z.is_finite()).and(vel.x.is_finite());
+            let all = all.and(vel.y.is_finite()).and(vel.z.is_finite());
             finite &= all.bits() == (1 << LANES) - 1;
             L::scatter3(pos, [&mut p0.0, &mut p1.0, &mut p2.0, &mut p3.0]);
             L::scatter3(vel, [&mut v0.0, &mut v1.0, &mut v2.0, &mut v3.0]);

@@ -75,7 +75,10 @@ pub trait Lanes:
 /// Work written once over any [`Lanes`], so that it can run on the processor's best lanes:
 /// `lanes_avx2::run` runs it on AVX2 registers, inside a function compiled for them (a
 /// system outside the force kernel, such as integration, has no such function of its own).
-/// Its `run` must be `#[inline(always)]`, so that the lanes' operations are compiled there.
+/// Its `run` must be `#[inline(always)]`, so that the lanes' operations are compiled there,
+/// and must not hand lanes to a closure: a closure is compiled on its own, without AVX2, and
+/// where it stays out of line every lane operation in it is a call (integration's damping
+/// ran 5x slower so, docs/performance.md, "Twenty-sixth session").
 pub trait LaneWork: Sized {
     /// What the work gives.
     type Output;
