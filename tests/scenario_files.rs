@@ -104,6 +104,46 @@ fn overrides_get_the_same_validation_as_the_file() {
         e.to_string().contains("stage[0].until.overlap_above"),
         "{e}"
     );
+    // the error names the override that set its key, and only that one
+    let e = scenario::load(
+        &f,
+        &[
+            "motion.safety=0.5".into(),
+            "contact.ball_ball.rsc=-1".into(),
+        ],
+    )
+    .unwrap_err();
+    assert_eq!(e.set_by.as_deref(), Some("contact.ball_ball.rsc=-1"));
+    assert!(
+        e.to_string().starts_with(&format!(
+            "{} with `contact.ball_ball.rsc=-1`: contact.ball_ball.rsc: -1 is outside",
+            f.display()
+        )),
+        "{e}"
+    );
+    let e = scenario::load(&f, &["stage.load.until.overlap_above=high".into()]).unwrap_err();
+    assert_eq!(
+        e.set_by.as_deref(),
+        Some("stage.load.until.overlap_above=high"),
+        "a stage named in the override, indexed in the error: {e}"
+    );
+    let e = scenario::load(&f, &["stage.nosuch.until.steps=3".into()]).unwrap_err();
+    assert_eq!(
+        e.set_by.as_deref(),
+        Some("stage.nosuch.until.steps=3"),
+        "{e}"
+    );
+    // a value at fault in the file is the file's, whatever else is overridden
+    let text = std::fs::read_to_string(&f)
+        .unwrap()
+        .replace("rsc = 0.3", "rsc = 3.0");
+    let e = scenario::parse(&text, "bad.toml", &["stage.load.until.steps=3".into()]).unwrap_err();
+    assert_eq!(e.set_by, None, "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("bad.toml: contact.ball_ball.rsc: 3 is outside"),
+        "{e}"
+    );
     let e = scenario::load(Path::new("no/such/file.toml"), &[]).unwrap_err();
     assert!(
         e.to_string()

@@ -9,6 +9,9 @@ pub struct ScenarioError {
     pub key: String,
     /// What is wrong and what is allowed.
     pub message: String,
+    /// The override (`--set key=value`, or a sweep's or a study's value) that set the key,
+    /// where one did: the value at fault is then on the command line, not in the file.
+    pub set_by: Option<String>,
 }
 
 impl ScenarioError {
@@ -18,17 +21,29 @@ impl ScenarioError {
             file: file.to_string(),
             key: key.to_string(),
             message: message.into(),
+            set_by: None,
+        }
+    }
+
+    /// The same error, naming the override that set its key.
+    pub fn set_by(self, assignment: Option<&str>) -> Self {
+        Self {
+            set_by: assignment.map(str::to_string),
+            ..self
         }
     }
 }
 
 impl std::fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.key.is_empty() {
-            write!(f, "{}: {}", self.file, self.message)
-        } else {
-            write!(f, "{}: {}: {}", self.file, self.key, self.message)
+        write!(f, "{}", self.file)?;
+        if let Some(assignment) = &self.set_by {
+            write!(f, " with `{assignment}`")?;
         }
+        if !self.key.is_empty() {
+            write!(f, ": {}", self.key)?;
+        }
+        write!(f, ": {}", self.message)
     }
 }
 

@@ -701,18 +701,22 @@ pub fn parse(text: &str, file: &str, overrides: &[String]) -> Result<Scenario, S
     })?;
     for o in overrides {
         overrides::apply(&mut table, o)
-            .map_err(|(key, msg)| ScenarioError::new(file, &key, msg))?;
+            .map_err(|(key, msg)| ScenarioError::new(file, &key, msg).set_by(Some(o)))?;
     }
+    // an error names the override that set its key, from the document the overrides made
+    let document = (!overrides.is_empty()).then(|| table.clone());
+    let error = |key: &str, msg: String| {
+        let set_by = document
+            .as_ref()
+            .and_then(|d| overrides::setting(d, overrides, key));
+        ScenarioError::new(file, key, msg).set_by(set_by)
+    };
     let de = toml::Value::Table(table);
     let scenario: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {
         let key = e.path().to_string();
         let key = if key == "." { String::new() } else { key };
-        ScenarioError::new(
-            file,
-            &key,
-            e.into_inner().to_string().trim().replace('\n', " "),
-        )
+        error(&key, e.into_inner().to_string().trim().replace('\n', " "))
     })?;
-    validate::validate(&scenario).map_err(|(key, msg)| ScenarioError::new(file, &key, msg))?;
+    validate::validate(&scenario).map_err(|(key, msg)| error(&key, msg))?;
     Ok(scenario)
 }

@@ -60,6 +60,29 @@ pub fn canonical_path(root: &toml::Table, path: &str) -> String {
     out.join(".")
 }
 
+/// The assignment among `overrides` that set the key an error names, if one did: the last
+/// whose path and `key` lie one inside the other, so that an error inside a table an
+/// override wrote, or about a key an override added, names it. `key` is written as the
+/// checks write it (`stage[0].until`) or as a path (`stage.load.until`); `root` is the
+/// document after the overrides, whose arrays give the names of their elements.
+pub fn setting<'a>(root: &toml::Table, overrides: &'a [String], key: &str) -> Option<&'a str> {
+    if key.is_empty() {
+        return None;
+    }
+    let segments = |path: &str| -> Vec<String> {
+        canonical_path(root, path)
+            .split('.')
+            .map(str::to_string)
+            .collect()
+    };
+    let key = segments(&key.replace('[', ".").replace(']', ""));
+    overrides.iter().rev().map(String::as_str).find(|o| {
+        let path = segments(o.split_once('=').map_or(*o, |(path, _)| path));
+        let n = path.len().min(key.len());
+        path[..n] == key[..n]
+    })
+}
+
 /// Sets `segments[depth..]` below `node`.
 fn set(
     node: &mut toml::Value,
