@@ -7,10 +7,10 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::contact::lanes::{LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
 #[cfg(test)]
 #[cfg(target_arch = "x86_64")]
-use super::contact::lanes_avx2;
+use super::lanes::avx2;
+use super::lanes::{LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{BallTravel, Gravity, Health, LocalDamping, SimClock, TimeStep};
@@ -497,7 +497,7 @@ pub fn advance_clock(mut clock: ResMut<SimClock>, time_step: Res<TimeStep>) {
 mod tests {
     use super::*;
     use crate::rng::SimRng;
-    use crate::systems::contact::lanes::F64s;
+    use crate::systems::lanes::F64s;
 
     /// The columns of `n` balls: random centres, velocities, forces, masses and spins, some
     /// balls prescribed, some velocity components zero (the damping's sign), and with
@@ -580,10 +580,10 @@ mod tests {
             1 => (translation.run::<F64s>(), rotation.run::<F64s>()),
             #[cfg(target_arch = "x86_64")]
             _ => {
-                let avx2 = lanes_avx2::detect().expect("AVX2");
+                let detected = avx2::detect().expect("AVX2");
                 (
-                    lanes_avx2::run(avx2, translation),
-                    lanes_avx2::run(avx2, rotation),
+                    avx2::run(detected, translation),
+                    avx2::run(detected, rotation),
                 )
             }
             #[cfg(not(target_arch = "x86_64"))]
@@ -601,7 +601,7 @@ mod tests {
         let mut rng = SimRng::seeded(5);
         let avx2 = cfg!(target_arch = "x86_64") && {
             #[cfg(target_arch = "x86_64")]
-            let detected = lanes_avx2::detect().is_some();
+            let detected = avx2::detect().is_some();
             #[cfg(not(target_arch = "x86_64"))]
             let detected = false;
             detected

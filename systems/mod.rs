@@ -7,6 +7,7 @@ pub mod accumulate;
 pub mod broadphase;
 pub mod contact;
 pub mod integrate;
+pub mod lanes;
 pub mod loading;
 pub mod microstructure;
 pub mod output;

@@ -11,10 +11,10 @@ use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::geometry::{self, Kinematics, Separation};
-use super::lanes::{F64s, LANES, LaneMask, Lanes, each};
 #[cfg(target_arch = "x86_64")]
-use super::lanes_avx2;
+use super::super::lanes::avx2;
+use super::super::lanes::{F64s, LANES, LaneMask, LaneWork, Lanes, each};
+use super::geometry::{self, Kinematics, Separation};
 use super::model::{ContactModel, ContactModels};
 use super::row_bits::RowBits;
 use super::stiffness::PairSize;
@@ -529,23 +529,18 @@ fn hooke_block<const ROTATION: bool>(
         }
     }
     let block = CheckedBlock::new(balls_checked, ends, separations, &out);
-    let mut touching = classes.touching;
-    while touching.count() >= LANES {
-        let rows = TouchingGroup(std::array::from_fn(|_| touching.take_lowest()));
-        // SAFETY (both calls): the rows come out of the block's classes in increasing
-        // order, each below the block's length; `block` was checked for this block's
-        // `ends`, `separations` and `out`, and its balls for `balls`
-        #[cfg(target_arch = "x86_64")]
-        if let Some(avx2) = avx2 {
-            unsafe {
-                lanes_avx2::hooke_ball_group::<ROTATION>(
-                    avx2, ball_ball, balls, dt, rows, block, &mut out,
-                )
-            };
-            continue;
-        }
-        unsafe { hooke_ball_group::<F64s, ROTATION>(ball_ball, balls, dt, rows, block, &mut out) };
-    }
+    // SAFETY: the block's classes hold rows below its length only; `block` was checked for
+    // this block's `ends`, `separations` and `out`, and its balls for `balls`
+    let groups = unsafe {
+        HookeGroups::<ROTATION>::new(ball_ball, balls, dt, classes.touching, block, &mut out)
+    };
+    #[cfg(target_arch = "x86_64")]
+    let touching = match avx2 {
+        Some(detected) => avx2::run(detected, groups),
+        None => groups.one_at_a_time(),
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let touching = groups.one_at_a_time();
     for i in touching {
         let (e, g) = (ends[i], separations[i]);
         hooke_history_contact::<ROTATION>(ball_ball, balls, walls, dt, e, g, out.row(i));
@@ -563,21 +558,21 @@ pub fn lane_registers() -> &'static str {
     }
 }
 
-/// The proof that the kernel's lanes can run on AVX2 registers ([`lanes_avx2`]), or none.
+/// The proof that the kernel's lanes can run on AVX2 registers ([`avx2`]), or none.
 #[cfg(target_arch = "x86_64")]
-type Avx2 = Option<lanes_avx2::Detected>;
+type Avx2 = Option<avx2::Detected>;
 /// No AVX2 registers off x86-64.
 #[cfg(not(target_arch = "x86_64"))]
 type Avx2 = Option<std::convert::Infallible>;
 
-/// Whether the kernel's lanes run on AVX2 registers ([`lanes_avx2`]): on every x86-64
+/// Whether the kernel's lanes run on AVX2 registers ([`avx2`]): on every x86-64
 /// processor that has them. They give the bits of [`F64s`] and of one row at a time; in the
 /// peer scene the kernel runs 31.5% fewer instructions with them (docs/performance.md,
 /// "Seventeenth session").
 fn avx2_groups() -> Avx2 {
     #[cfg(target_arch = "x86_64")]
     {
-        lanes_avx2::detect()
+        avx2::detect()
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -599,20 +594,56 @@ fn block_separations<'b>(
     avx2: Avx2,
 ) -> (&'b [Separation], BallsInColumns, RowClasses) {
     let separations = &mut buffer[..ends.len()];
+    let work = BlockSeparations {
+        balls,
+        walls,
+        ends,
+        out: &mut *separations,
+    };
     #[cfg(target_arch = "x86_64")]
-    if let Some(avx2) = avx2 {
-        let (checked, classes) = lanes_avx2::separations(avx2, balls, walls, ends, separations);
+    if let Some(detected) = avx2 {
+        let (checked, classes) = avx2::run(detected, work);
         return (separations, checked, classes);
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = avx2;
-    let checked = BallsInColumns::check(balls, ends);
-    let mut classes = RowClasses::default();
-    for (i, (g, e)) in separations.iter_mut().zip(ends).enumerate() {
-        *g = separation(balls, walls, *e);
-        classes.add(i, *e, g.overlap);
-    }
+    let (checked, classes) = work.one_at_a_time();
     (separations, checked, classes)
+}
+
+/// A block's separations ([`block_separations`]) as [`LaneWork`], so that they run on AVX2
+/// registers inside [`avx2::run`].
+struct BlockSeparations<'a, 'b> {
+    balls: &'a BallColumns<'b>,
+    walls: &'a [Option<WallSnapshot>],
+    ends: &'a [ContactEnds],
+    out: &'a mut [Separation],
+}
+
+impl LaneWork for BlockSeparations<'_, '_> {
+    type Output = (BallsInColumns, RowClasses);
+    /// Fours of ball-ball rows on the lanes `L` ([`separations_on`]).
+    #[inline(always)]
+    fn run<L: Lanes>(self) -> Self::Output {
+        separations_on::<L>(self.balls, self.walls, self.ends, self.out)
+    }
+    /// Each row on its own ([`separation`]): the same bits.
+    #[inline(always)]
+    fn one_at_a_time(self) -> Self::Output {
+        let Self {
+            balls,
+            walls,
+            ends,
+            out,
+        } = self;
+        let checked = BallsInColumns::check(balls, ends);
+        let mut classes = RowClasses::default();
+        for (i, (g, e)) in out.iter_mut().zip(ends).enumerate() {
+            *g = separation(balls, walls, *e);
+            classes.add(i, *e, g.overlap);
+        }
+        (checked, classes)
+    }
 }
 
 /// A block's rows by what the Hooke kernel does with them, sorted where the separations are
@@ -620,7 +651,7 @@ fn block_separations<'b>(
 /// in neither set are walls that touch and overlaps gone NaN. Every row is below the block's
 /// length (the block's rows are at most [`RowBits::CAPACITY`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub(super) struct RowClasses {
+struct RowClasses {
     /// Ball-ball rows that touch (`overlap >= 0`): the law's lanes take them.
     touching: RowBits,
     /// Rows whose bodies are apart (`overlap < 0`): cleared, they carry nothing.
@@ -644,7 +675,7 @@ impl RowClasses {
 /// (callgrind, docs/performance.md, "Twenty-fifth session"). A table that names a ball past
 /// the columns is a broken table: the check panics, as the indexing it replaces did.
 #[derive(Clone, Copy)]
-pub(super) struct BallsInColumns(());
+struct BallsInColumns(());
 
 impl BallsInColumns {
     /// Checks `ends` against `balls`; the proof holds for those two only.
@@ -680,9 +711,8 @@ impl BallsInColumns {
 /// are all ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one
 /// at a time: the same bits. The balls are checked once for the block ([`BallsInColumns`]),
 /// and the rows sorted for the Hooke kernel ([`RowClasses`]).
-#[cfg(target_arch = "x86_64")]
 #[inline(always)]
-pub(super) fn separations_on<L: Lanes>(
+fn separations_on<L: Lanes>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     ends: &[ContactEnds],
@@ -926,7 +956,7 @@ struct BlockScratch {
 type Carrying = Option<RowBits>;
 
 /// The output columns of one block's rows.
-pub(super) struct BlockOutputs<'a> {
+struct BlockOutputs<'a> {
     state: &'a mut [ContactState],
     reading: &'a mut [ContactReading],
     shear: &'a mut [ShearForce],
@@ -1239,7 +1269,7 @@ fn hooke_history_contact<const ROTATION: bool>(
 /// name lies in the ball columns ([`BallsInColumns`]), and the separations and every output
 /// column have the block's rows. Made only by [`CheckedBlock::new`], for one block.
 #[derive(Clone, Copy)]
-pub(super) struct CheckedBlock<'b> {
+struct CheckedBlock<'b> {
     ends: &'b [ContactEnds],
     separations: &'b [Separation],
 }
@@ -1263,10 +1293,10 @@ impl<'b> CheckedBlock<'b> {
 }
 
 /// [`LANES`] touching ball-ball rows of a block, increasing, each below the block's length:
-/// made only by [`hooke_block`], which takes them from the block's [`RowClasses`] in that
+/// made only by [`HookeGroups`], which takes them from the block's [`RowClasses`] in that
 /// order.
 #[derive(Clone, Copy)]
-pub(super) struct TouchingGroup([usize; LANES]);
+struct TouchingGroup([usize; LANES]);
 
 /// [`LANES`] touching ball-ball contacts of a block (`rows`) through the Hooke-history law
 /// at once: [`hooke_history_contact`] operation for operation, on the lanes `L`, so each
@@ -1282,7 +1312,7 @@ pub(super) struct TouchingGroup([usize; LANES]);
 /// [`BallsInColumns`] checked against `balls`. The types carry these checks; they do not tie
 /// them to the columns passed beside them.
 #[inline(always)]
-pub(super) unsafe fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
+unsafe fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     p: &hooke_history::HookeHistoryParams,
     balls: &BallColumns,
     dt: f64,
@@ -1344,6 +1374,73 @@ pub(super) unsafe fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
         let (on_a, on_b) = ((-ra) * torque, (-rb) * torque);
         L::scatter3(on_a, unsafe { rows_of(out.moments, rows, |m| &mut m.on_a) });
         L::scatter3(on_b, unsafe { rows_of(out.moments, rows, |m| &mut m.on_b) });
+    }
+}
+
+/// A block's touching rows through [`hooke_ball_group`], [`LANES`] at a time, as
+/// [`LaneWork`], so that they run on AVX2 registers inside [`avx2::run`] (one call a block:
+/// a call a group, with the work passed in memory, ran 1.1% more instructions in the peer
+/// kernel). Gives back the last few rows, fewer than a group, for one at a time. Made only
+/// by [`HookeGroups::new`].
+struct HookeGroups<'a, 'b, 'o, const ROTATION: bool> {
+    p: &'a hooke_history::HookeHistoryParams,
+    balls: &'a BallColumns<'b>,
+    dt: f64,
+    touching: RowBits,
+    block: CheckedBlock<'a>,
+    out: &'a mut BlockOutputs<'o>,
+}
+
+impl<'a, 'b, 'o, const ROTATION: bool> HookeGroups<'a, 'b, 'o, ROTATION> {
+    /// The block's groups, for the law to run on any lanes.
+    ///
+    /// # Safety
+    /// Every row of `touching` is below the block's length, and the rest is as
+    /// [`hooke_ball_group`]'s contract says.
+    #[inline(always)]
+    unsafe fn new(
+        p: &'a hooke_history::HookeHistoryParams,
+        balls: &'a BallColumns<'b>,
+        dt: f64,
+        touching: RowBits,
+        block: CheckedBlock<'a>,
+        out: &'a mut BlockOutputs<'o>,
+    ) -> Self {
+        Self {
+            p,
+            balls,
+            dt,
+            touching,
+            block,
+            out,
+        }
+    }
+}
+
+impl<const ROTATION: bool> LaneWork for HookeGroups<'_, '_, '_, ROTATION> {
+    type Output = RowBits;
+    #[inline(always)]
+    fn run<L: Lanes>(self) -> RowBits {
+        let Self {
+            p,
+            balls,
+            dt,
+            mut touching,
+            block,
+            out,
+        } = self;
+        while touching.count() >= LANES {
+            let rows = TouchingGroup(std::array::from_fn(|_| touching.take_lowest()));
+            // SAFETY: the rows come out of `touching` in increasing order, each below the
+            // block's length (`new`'s contract, as the rest)
+            unsafe { hooke_ball_group::<L, ROTATION>(p, balls, dt, rows, block, out) };
+        }
+        touching
+    }
+    /// On arrays ([`F64s`], packed by the compiler): the same bits.
+    #[inline(always)]
+    fn one_at_a_time(self) -> RowBits {
+        self.run::<F64s>()
     }
 }
 
@@ -1943,7 +2040,7 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn separations_on_avx2_registers_give_the_bits_of_one_row_at_a_time() {
-        let Some(avx2) = avx2_groups() else {
+        let Some(detected) = avx2_groups() else {
             eprintln!("no AVX2 on this processor: the separations run one row at a time");
             return;
         };
@@ -1956,7 +2053,13 @@ mod tests {
             let mut out = vec![Separation::default(); ends.len()];
             let mut classes = Vec::new();
             for (e, o) in ends.chunks(BLOCK).zip(out.chunks_mut(BLOCK)) {
-                let (_, on_lanes) = lanes_avx2::separations(avx2, &balls, &walls, e, o);
+                let work = BlockSeparations {
+                    balls: &balls,
+                    walls: &walls,
+                    ends: e,
+                    out: o,
+                };
+                let (_, on_lanes) = avx2::run(detected, work);
                 let mut buffer = [Separation::default(); BLOCK];
                 let (.., one_at_a_time) = block_separations(&balls, &walls, e, &mut buffer, None);
                 assert_eq!(on_lanes, one_at_a_time);

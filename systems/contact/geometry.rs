@@ -4,7 +4,7 @@
 
 use glam::DVec3;
 
-use super::lanes::{LaneMask, Lanes, Vec3s};
+use crate::systems::lanes::{LaneMask, Lanes, Vec3s};
 
 use crate::components::WallPlane;
 
@@ -51,7 +51,7 @@ pub fn ball_ball_separation(xa: DVec3, xb: DVec3, ra: f64, rb: f64) -> Separatio
     }
 }
 
-/// [`ball_ball_separation`] of [`LANES`](super::lanes::LANES) pairs at once, operation for
+/// [`ball_ball_separation`] of [`LANES`](crate::systems::lanes::LANES) pairs at once, operation for
 /// operation, so each pair gets its bits: the normals and the overlaps.
 #[inline(always)]
 pub fn ball_ball_separations<L: Lanes>(xa: Vec3s<L>, xb: Vec3s<L>, ra: L, rb: L) -> (Vec3s<L>, L) {

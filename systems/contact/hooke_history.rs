@@ -23,7 +23,7 @@
 use glam::DVec3;
 use serde::{Deserialize, Serialize};
 
-use super::lanes::{LaneMask, Lanes, Vec3s};
+use crate::systems::lanes::{LaneMask, Lanes, Vec3s};
 
 /// Parameters of LAMMPS `gran/hooke/history kn kt gamma_n gamma_t xmu dampflag=1`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -107,7 +107,7 @@ pub struct HookeHistoryForces<L: Lanes> {
     pub sliding: L::Mask,
 }
 
-/// [`force`] for [`LANES`](super::lanes::LANES) touching contacts at once, operation for
+/// [`force`] for [`LANES`](crate::systems::lanes::LANES) touching contacts at once, operation for
 /// operation, so each contact gets the bits of [`force`]; its branches become selects, and
 /// the cap's square root and division run only when a contact of the group slides.
 #[inline(always)]
@@ -158,8 +158,8 @@ pub fn effective_mass(m1: f64, m2: f64) -> f64 {
 
 #[cfg(test)]
 pub(super) mod tests {
-    use super::super::lanes::LANES;
     use super::*;
+    use crate::systems::lanes::{LANES, LaneWork};
 
     /// The benchmark's parameters (`lammps/in.bench`).
     fn bench() -> HookeHistoryParams {
@@ -280,11 +280,22 @@ pub(super) mod tests {
     /// history (kt = 0 and no stored spring), capped and free, in any mix over the lanes.
     #[test]
     fn force_lanes_gives_the_bits_of_force() {
-        force_lanes_gives_the_bits_of_force_on::<super::super::lanes::F64s>();
+        force_lanes_gives_the_bits_of_force_on::<crate::systems::lanes::F64s>();
+        // and on the processor's best lanes, inside the function compiled for them
+        struct Law;
+        impl LaneWork for Law {
+            type Output = ();
+            #[inline(always)]
+            fn run<L: Lanes>(self) {
+                force_lanes_gives_the_bits_of_force_on::<L>();
+            }
+            fn one_at_a_time(self) {}
+        }
+        Law.on_best_lanes();
     }
 
     /// [`force_lanes_gives_the_bits_of_force`] on the lanes `L`.
-    pub(in super::super) fn force_lanes_gives_the_bits_of_force_on<L: Lanes>() {
+    fn force_lanes_gives_the_bits_of_force_on<L: Lanes>() {
         let mut rng = crate::rng::SimRng::seeded(5);
         let v3 = |s: f64, rng: &mut crate::rng::SimRng| {
             DVec3::new(rng.range(-s, s), rng.range(-s, s), rng.range(-s, s))

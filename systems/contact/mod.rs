@@ -5,9 +5,6 @@ pub mod compression_softening_bond;
 pub mod force;
 pub mod geometry;
 pub mod hooke_history;
-pub mod lanes;
-#[cfg(target_arch = "x86_64")]
-pub mod lanes_avx2;
 pub mod linear;
 pub mod linear_contact_bond;
 pub mod model;

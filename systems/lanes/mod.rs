@@ -1,4 +1,5 @@
-//! Several contacts at once: lanes of `f64` and 3-vectors of lanes for the force kernel.
+//! Several contacts or balls at once: lanes of `f64` and 3-vectors of lanes, for the force
+//! kernel's laws and for integration.
 //!
 //! Each operation is one IEEE operation per lane, in the order the scalar code (glam's
 //! `DVec3`) performs it, and Rust never fuses a multiply and an add on its own. So a law
@@ -6,7 +7,10 @@
 //! [`F64s`] keeps them in an array and leaves the packing into vector registers to the
 //! compiler; in the Hooke kernel that cut the force time by a tenth although callgrind counts
 //! 2% more instructions: four contacts' chains of dependent operations run side by side
-//! (docs/performance.md, "Sixth session"). `lanes_avx2` keeps them in AVX2 registers.
+//! (docs/performance.md, "Sixth session"). [`avx2`] keeps them in AVX2 registers.
+
+#[cfg(target_arch = "x86_64")]
+pub mod avx2;
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -16,7 +20,7 @@ use glam::DVec3;
 pub const LANES: usize = 4;
 
 /// `f` on each of a group's values, written out: `array::map` is generic code that, called
-/// inside a function compiled for AVX2 (`lanes_avx2`), was not inlined into it.
+/// inside a function compiled for AVX2 ([`avx2`]), was not inlined into it.
 #[inline(always)]
 pub fn each<T, U>([a, b, c, d]: [T; LANES], mut f: impl FnMut(T) -> U) -> [U; LANES] {
     [f(a), f(b), f(c), f(d)]
@@ -73,7 +77,7 @@ pub trait Lanes:
 }
 
 /// Work written once over any [`Lanes`], so that it can run on the processor's best lanes:
-/// `lanes_avx2::run` runs it on AVX2 registers, inside a function compiled for them (a
+/// [`avx2::run`] runs it on AVX2 registers, inside a function compiled for them (a
 /// system outside the force kernel, such as integration, has no such function of its own).
 /// Its `run` must be `#[inline(always)]`, so that the lanes' operations are compiled there,
 /// and must not hand lanes to a closure: a closure is compiled on its own, without AVX2, and
@@ -90,8 +94,8 @@ pub trait LaneWork: Sized {
     /// [`F64s`] would leave the packing to the compiler).
     fn on_best_lanes(self) -> Self::Output {
         #[cfg(target_arch = "x86_64")]
-        if let Some(avx2) = super::lanes_avx2::detect() {
-            return super::lanes_avx2::run(avx2, self);
+        if let Some(detected) = avx2::detect() {
+            return avx2::run(detected, self);
         }
         self.one_at_a_time()
     }

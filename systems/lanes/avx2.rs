@@ -1,14 +1,14 @@
 //! [`Lanes`] in AVX2 registers: four `f64` lanes in one 256-bit register.
 //!
-//! [`F64s`](super::lanes::F64s) leaves the packing into registers to the compiler. In the
+//! [`F64s`](super::F64s) leaves the packing into registers to the compiler. In the
 //! peer scene's Hooke kernel, built for baseline x86-64, a group of four contacts took 891
 //! instructions, of which 217 copied between registers and 225 read or wrote the stack
 //! (callgrind, docs/performance.md, "Seventeenth session"). Here a set of lanes is one register, the
-//! gathers and scatters of 3-vectors are transposes, and the kernel's generic code runs in
-//! functions compiled for AVX2. Each operation is the IEEE operation on each lane, with no
+//! gathers and scatters of 3-vectors are transposes, and the generic code of a [`LaneWork`]
+//! (the kernel's groups and separations, integration) runs in a function compiled for AVX2. Each operation is the IEEE operation on each lane, with no
 //! fused multiply-add, so the lanes give the bits of `F64s` and of the scalar law.
 //!
-//! The lane type is private: its values exist only inside the functions below, which take a
+//! The lane type is private: its values exist only inside [`run`], which takes a
 //! [`Detected`], the proof that the processor has AVX2.
 
 use std::arch::x86_64::*;
@@ -16,14 +16,7 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 
 use glam::DVec3;
 
-use super::force::{
-    BallColumns, BallsInColumns, BlockOutputs, CheckedBlock, RowClasses, TouchingGroup,
-    WallSnapshot,
-};
-use super::geometry::Separation;
-use super::hooke_history::HookeHistoryParams;
-use super::lanes::{LaneMask, LaneWork, Lanes, Vec3s, each};
-use crate::components::ContactEnds;
+use super::{LaneMask, LaneWork, Lanes, Vec3s, each};
 
 /// The proof that this processor has AVX2, which every function of this module needs: made
 /// only by [`detect`].
@@ -33,61 +26,6 @@ pub struct Detected(());
 /// [`Detected`] where the processor has AVX2 (a cached test, cheap to repeat).
 pub fn detect() -> Option<Detected> {
     is_x86_feature_detected!("avx2").then_some(Detected(()))
-}
-
-/// [`super::force::hooke_ball_group`] on AVX2 registers.
-///
-/// # Safety
-/// As [`super::force::hooke_ball_group`]'s.
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn hooke_ball_group<const ROTATION: bool>(
-    _avx2: Detected,
-    p: &HookeHistoryParams,
-    balls: &BallColumns,
-    dt: f64,
-    rows: TouchingGroup,
-    block: CheckedBlock,
-    out: &mut BlockOutputs,
-) {
-    // SAFETY: `Detected` exists only where the processor has AVX2; the rest is the caller's
-    unsafe { hooke_ball_group_avx2::<ROTATION>(p, balls, dt, rows, block, out) }
-}
-
-/// # Safety
-/// As [`super::force::hooke_ball_group`]'s, on a processor with AVX2.
-#[target_feature(enable = "avx2")]
-unsafe fn hooke_ball_group_avx2<const ROTATION: bool>(
-    p: &HookeHistoryParams,
-    balls: &BallColumns,
-    dt: f64,
-    rows: TouchingGroup,
-    block: CheckedBlock,
-    out: &mut BlockOutputs,
-) {
-    // SAFETY: the caller's
-    unsafe { super::force::hooke_ball_group::<Avx2, ROTATION>(p, balls, dt, rows, block, out) };
-}
-
-/// [`super::force::separations_on`] on AVX2 registers.
-pub(super) fn separations(
-    _avx2: Detected,
-    balls: &BallColumns,
-    walls: &[Option<WallSnapshot>],
-    ends: &[ContactEnds],
-    out: &mut [Separation],
-) -> (BallsInColumns, RowClasses) {
-    // SAFETY: `Detected` exists only where the processor has AVX2
-    unsafe { separations_avx2(balls, walls, ends, out) }
-}
-
-#[target_feature(enable = "avx2")]
-fn separations_avx2(
-    balls: &BallColumns,
-    walls: &[Option<WallSnapshot>],
-    ends: &[ContactEnds],
-    out: &mut [Separation],
-) -> (BallsInColumns, RowClasses) {
-    super::force::separations_on::<Avx2>(balls, walls, ends, out)
 }
 
 /// `work` on AVX2 registers ([`LaneWork`]).
@@ -110,8 +48,8 @@ struct Avx2(__m256d);
 struct Avx2Mask(__m256d);
 
 // Every intrinsic call below is sound because values of these types are made only inside
-// `hooke_ball_group_avx2`, `separations_avx2` and `run_avx2` above (and this module's tests,
-// after `detect`), which run only where the processor has AVX2. The methods are inlined into them.
+// `run_avx2` above (and this module's tests, after `detect`), which runs only where the
+// processor has AVX2; no other module can name them. The methods are inlined into it.
 
 macro_rules! lane_op {
     ($trait:ident, $fn:ident, $intrinsic:ident) => {
@@ -281,15 +219,14 @@ impl LaneMask<Avx2> for Avx2Mask {
 mod tests {
     use super::*;
 
-    /// The lanes' operations and the Hooke law on them give the scalar bits, as `F64s` do;
-    /// on a processor without AVX2 there is nothing to run.
+    /// The lanes' operations give the scalar bits, as `F64s` do; on a processor without
+    /// AVX2 there is nothing to run. (The laws' tests run on these lanes through [`run`].)
     #[test]
-    fn avx2_lanes_give_the_bits_of_dvec3_and_of_the_law() {
+    fn avx2_lanes_give_the_bits_of_dvec3() {
         if detect().is_none() {
             eprintln!("no AVX2 on this processor: the AVX2 lanes are never used here");
             return;
         }
-        super::super::lanes::tests::lanes_give_the_bits_of_dvec3_on::<Avx2>();
-        super::super::hooke_history::tests::force_lanes_gives_the_bits_of_force_on::<Avx2>();
+        super::super::tests::lanes_give_the_bits_of_dvec3_on::<Avx2>();
     }
 }
