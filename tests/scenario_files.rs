@@ -133,6 +133,17 @@ fn overrides_get_the_same_validation_as_the_file() {
         Some("stage.nosuch.until.steps=3"),
         "{e}"
     );
+    // an override that renames a stage is found by the index the stage had
+    let e = scenario::load(&f, &["stage.load.name= ".into()]).unwrap_err();
+    assert_eq!(e.key, "stage[0].name", "{e}");
+    assert_eq!(e.set_by.as_deref(), Some("stage.load.name= "), "{e}");
+    // a table the override only wrote into may be at fault without it
+    let nameless = std::fs::read_to_string(&f)
+        .unwrap()
+        .replacen("name = \"load\"\n", "", 1);
+    let e = scenario::parse(&nameless, "x.toml", &["stage.0.until.steps=3".into()]).unwrap_err();
+    assert!(e.message.contains("missing field `name`"), "{e}");
+    assert_eq!(e.set_by, None, "{e}");
     // a value at fault in the file is the file's, whatever else is overridden
     let text = std::fs::read_to_string(&f)
         .unwrap()

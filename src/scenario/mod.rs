@@ -699,17 +699,17 @@ pub fn parse(text: &str, file: &str, overrides: &[String]) -> Result<Scenario, S
     let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
         ScenarioError::new(file, "", format!("not valid TOML: {e}"))
     })?;
+    // each override's path by index, as the document stood when it was applied, so that an
+    // error names the override that set its key
+    let mut applied = Vec::with_capacity(overrides.len());
     for o in overrides {
+        let path = o.split_once('=').map_or(o.as_str(), |(path, _)| path);
+        applied.push((overrides::canonical_path(&table, path), o.as_str()));
         overrides::apply(&mut table, o)
             .map_err(|(key, msg)| ScenarioError::new(file, &key, msg).set_by(Some(o)))?;
     }
-    // an error names the override that set its key, from the document the overrides made
-    let document = (!overrides.is_empty()).then(|| table.clone());
     let error = |key: &str, msg: String| {
-        let set_by = document
-            .as_ref()
-            .and_then(|d| overrides::setting(d, overrides, key));
-        ScenarioError::new(file, key, msg).set_by(set_by)
+        ScenarioError::new(file, key, msg).set_by(overrides::setting(&applied, key))
     };
     let de = toml::Value::Table(table);
     let scenario: Scenario = serde_path_to_error::deserialize(de).map_err(|e| {

@@ -60,26 +60,22 @@ pub fn canonical_path(root: &toml::Table, path: &str) -> String {
     out.join(".")
 }
 
-/// The assignment among `overrides` that set the key an error names, if one did: the last
-/// whose path and `key` lie one inside the other, so that an error inside a table an
-/// override wrote, or about a key an override added, names it. `key` is written as the
-/// checks write it (`stage[0].until`) or as a path (`stage.load.until`); `root` is the
-/// document after the overrides, whose arrays give the names of their elements.
-pub fn setting<'a>(root: &toml::Table, overrides: &'a [String], key: &str) -> Option<&'a str> {
+/// The override, of those applied, that set the key an error names, if one did: the last
+/// whose path is the key or a table above it, so that an error about a value an override
+/// wrote, or inside a table it wrote, names it. An error about a table the override only
+/// wrote into (a missing field, two sources of balls) names none: the override may not be
+/// the one at fault. `applied` holds each override's path with array elements by index, as
+/// [`canonical_path`] gave it before the override was applied (a later override may rename
+/// the element); `key` is written as the checks write it (`stage[0].until`).
+pub fn setting<'a>(applied: &[(String, &'a str)], key: &str) -> Option<&'a str> {
     if key.is_empty() {
         return None;
     }
-    let segments = |path: &str| -> Vec<String> {
-        canonical_path(root, path)
-            .split('.')
-            .map(str::to_string)
-            .collect()
-    };
-    let key = segments(&key.replace('[', ".").replace(']', ""));
-    overrides.iter().rev().map(String::as_str).find(|o| {
-        let path = segments(o.split_once('=').map_or(*o, |(path, _)| path));
-        let n = path.len().min(key.len());
-        path[..n] == key[..n]
+    let key = key.replace('[', ".").replace(']', "");
+    let key: Vec<&str> = key.split('.').collect();
+    applied.iter().rev().find_map(|(path, assignment)| {
+        let path: Vec<&str> = path.split('.').collect();
+        key.starts_with(&path).then_some(*assignment)
     })
 }
 
