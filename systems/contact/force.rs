@@ -436,7 +436,11 @@ fn linear_normal_block(
     None
 }
 
-/// One block of the general kernel: the separations, then each contact's law.
+/// One block of the general kernel: the separations, then each contact's law. A row whose
+/// bodies are apart and hold no bond carries nothing under every law, so it is cleared as
+/// [`contact`] would clear it, without its kinematics, and left out of the adding; the
+/// Hooke-history law keeps its own path, which clears its shear history whatever the scene's
+/// shear.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
@@ -449,21 +453,31 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) -> Carrying {
-    let (separations, ..) =
+    let (separations, _, classes) =
         block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
-    for (i, (e, g)) in ends.iter().zip(separations).enumerate() {
+    let hooke = |m: &ContactModel| matches!(m, ContactModel::HookeHistory(_));
+    let own_path = [hooke(&models.ball_ball), hooke(&models.ball_wall)];
+    let mut cleared = RowBits::default();
+    for i in classes.apart {
+        if !out.state[i].has(flags::BONDED) && !own_path[ends[i].is_wall() as usize] {
+            cleared = cleared.with(i);
+        }
+    }
+    out.clear_rows::<SHEAR, ROTATION>(cleared, separations);
+    let carrying = RowBits::first(ends.len()).minus(cleared);
+    for i in carrying {
         contact::<SHEAR, ROTATION, VISCOUS>(
             balls,
             walls,
             models,
             dt,
-            *e,
+            ends[i],
             stiffness[i],
-            *g,
+            separations[i],
             out.row(i),
         );
     }
-    None
+    Some(carrying)
 }
 
 /// The Hooke-history law of both groups, bundled for the kernel.
@@ -501,7 +515,9 @@ fn hooke_kernel<const ROTATION: bool>(
     }
 }
 
-/// One block of the Hooke kernel. Walls, gaps and the block's last few touching contacts
+/// One block of the Hooke kernel, its rows sorted by the block's [`RowClasses`]: the gaps
+/// are cleared, the touching ball-ball rows go through the law [`LANES`] at a time
+/// ([`HookeGroups`]), and walls that touch, overlaps gone NaN and the last few touching rows
 /// go one at a time through [`hooke_history_contact`], the function the general kernel
 /// sends its Hooke-history contacts to; the lanes give the same bits.
 #[inline(always)]
@@ -529,8 +545,8 @@ fn hooke_block<const ROTATION: bool>(
         }
     }
     let block = CheckedBlock::new(balls_checked, ends, separations, &out);
-    // SAFETY: the block's classes hold rows below its length only; `block` was checked for
-    // this block's `ends`, `separations` and `out`, and its balls for `balls`
+    // SAFETY: the block's touching rows are ball-ball rows; `block` was checked for this
+    // block's `ends`, `separations` and `out`, and its balls for `balls`
     let groups = unsafe {
         HookeGroups::<ROTATION>::new(ball_ball, balls, dt, classes.touching, block, &mut out)
     };
@@ -584,7 +600,8 @@ fn avx2_groups() -> Avx2 {
 /// many contacts are in flight together. In one loop with the law, a contact's long
 /// instruction chain kept the processor waiting on them one contact at a time
 /// (docs/performance.md, "Fifth session"). With `avx2` ([`avx2_groups`]), four ball-ball
-/// rows at a time on AVX2 registers. Also the block's [`BallsInColumns`], checked once.
+/// rows at a time on AVX2 registers. Also the block's [`BallsInColumns`], checked once, and
+/// its [`RowClasses`] (which the linear kernel, testing each row itself, leaves unread).
 #[inline(always)]
 fn block_separations<'b>(
     balls: &BallColumns,
@@ -636,6 +653,10 @@ impl LaneWork for BlockSeparations<'_, '_> {
             ends,
             out,
         } = self;
+        assert!(
+            out.len() == ends.len() && ends.len() <= RowBits::CAPACITY,
+            "a separation for each row of a block"
+        );
         let checked = BallsInColumns::check(balls, ends);
         let mut classes = RowClasses::default();
         for (i, (g, e)) in out.iter_mut().zip(ends).enumerate() {
@@ -646,15 +667,16 @@ impl LaneWork for BlockSeparations<'_, '_> {
     }
 }
 
-/// A block's rows by what the Hooke kernel does with them, sorted where the separations are
-/// found: a four of ball-ball rows from its lanes' compares, other rows one at a time. Rows
-/// in neither set are walls that touch and overlaps gone NaN. Every row is below the block's
+/// A block's rows by what the kernels do with them, sorted where the separations are found:
+/// a four of ball-ball rows from its lanes' compares, other rows one at a time. Rows in
+/// neither set are walls that touch and overlaps gone NaN. Every row is below the block's
 /// length (the block's rows are at most [`RowBits::CAPACITY`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct RowClasses {
-    /// Ball-ball rows that touch (`overlap >= 0`): the law's lanes take them.
+    /// Ball-ball rows that touch (`overlap >= 0`): the Hooke kernel's lanes take them.
     touching: RowBits,
-    /// Rows whose bodies are apart (`overlap < 0`): cleared, they carry nothing.
+    /// Rows whose bodies are apart (`overlap < 0`): cleared where no bond pulls across the
+    /// gap, they carry nothing.
     apart: RowBits,
 }
 
@@ -1307,8 +1329,9 @@ struct TouchingGroup([usize; LANES]);
 /// not for each group ([`BallsInColumns`] says what that saved).
 ///
 /// # Safety
-/// `rows` increase strictly and lie below the block's length (a [`TouchingGroup`] of this
-/// block's classes); `block` was made for this block's rows and `out`, from a
+/// `rows` are ball-ball rows (the balls of a wall row's `b` are not checked), increase
+/// strictly and lie below the block's length (a [`TouchingGroup`] of this block's classes,
+/// whose touching rows are ball-ball); `block` was made for this block's rows and `out`, from a
 /// [`BallsInColumns`] checked against `balls`. The types carry these checks; they do not tie
 /// them to the columns passed beside them.
 #[inline(always)]
@@ -1395,8 +1418,9 @@ impl<'a, 'b, 'o, const ROTATION: bool> HookeGroups<'a, 'b, 'o, ROTATION> {
     /// The block's groups, for the law to run on any lanes.
     ///
     /// # Safety
-    /// Every row of `touching` is below the block's length, and the rest is as
-    /// [`hooke_ball_group`]'s contract says.
+    /// Every row of `touching` is a ball-ball row ([`RowClasses::touching`]), and the rest
+    /// is as [`hooke_ball_group`]'s contract says; that the rows lie below the block's
+    /// length is checked here, once a block.
     #[inline(always)]
     unsafe fn new(
         p: &'a hooke_history::HookeHistoryParams,
@@ -1406,6 +1430,10 @@ impl<'a, 'b, 'o, const ROTATION: bool> HookeGroups<'a, 'b, 'o, ROTATION> {
         block: CheckedBlock<'a>,
         out: &'a mut BlockOutputs<'o>,
     ) -> Self {
+        assert!(
+            touching.below(block.ends.len()),
+            "the touching rows are the block's"
+        );
         Self {
             p,
             balls,
@@ -1432,7 +1460,7 @@ impl<const ROTATION: bool> LaneWork for HookeGroups<'_, '_, '_, ROTATION> {
         while touching.count() >= LANES {
             let rows = TouchingGroup(std::array::from_fn(|_| touching.take_lowest()));
             // SAFETY: the rows come out of `touching` in increasing order, each below the
-            // block's length (`new`'s contract, as the rest)
+            // block's length (checked in `new`) and ball-ball (`new`'s contract, as the rest)
             unsafe { hooke_ball_group::<L, ROTATION>(p, balls, dt, rows, block, out) };
         }
         touching
