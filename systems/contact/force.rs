@@ -637,6 +637,17 @@ struct BlockSeparations<'a, 'b> {
     out: &'a mut [Separation],
 }
 
+/// What both ways of [`BlockSeparations`] check before they read: a separation for each
+/// row, at most a block's rows (the classes are one word), and the rows' balls in the columns.
+#[inline(always)]
+fn check_block(balls: &BallColumns, ends: &[ContactEnds], out: &[Separation]) -> BallsInColumns {
+    assert!(
+        out.len() == ends.len() && ends.len() <= RowBits::CAPACITY,
+        "a separation for each row of a block"
+    );
+    BallsInColumns::check(balls, ends)
+}
+
 impl LaneWork for BlockSeparations<'_, '_> {
     type Output = (BallsInColumns, RowClasses);
     /// Fours of ball-ball rows on the lanes `L` ([`separations_on`]).
@@ -653,11 +664,7 @@ impl LaneWork for BlockSeparations<'_, '_> {
             ends,
             out,
         } = self;
-        assert!(
-            out.len() == ends.len() && ends.len() <= RowBits::CAPACITY,
-            "a separation for each row of a block"
-        );
-        let checked = BallsInColumns::check(balls, ends);
+        let checked = check_block(balls, ends, out);
         let mut classes = RowClasses::default();
         for (i, (g, e)) in out.iter_mut().zip(ends).enumerate() {
             *g = separation(balls, walls, *e);
@@ -685,8 +692,14 @@ impl RowClasses {
     #[inline(always)]
     fn add(&mut self, i: usize, e: ContactEnds, overlap: f64) {
         let touching = !e.is_wall() & (overlap >= 0.0);
-        self.touching = self.touching.union(RowBits::placed(touching as u32, i));
-        self.apart = self.apart.union(RowBits::placed((overlap < 0.0) as u32, i));
+        self.add_four(i, touching as u32, (overlap < 0.0) as u32);
+    }
+    /// Adds the rows from `start` on whose bits are set in `touching` and `apart` (a four of
+    /// ball-ball rows: its lanes' compares).
+    #[inline(always)]
+    fn add_four(&mut self, start: usize, touching: u32, apart: u32) {
+        self.touching = self.touching.union(RowBits::placed(touching, start));
+        self.apart = self.apart.union(RowBits::placed(apart, start));
     }
 }
 
@@ -732,7 +745,7 @@ impl BallsInColumns {
 /// [`separation`] of every row of a block's `ends` into `out`, the rows of each four that
 /// are all ball-ball on the lanes `L` ([`geometry::ball_ball_separations`]), the others one
 /// at a time: the same bits. The balls are checked once for the block ([`BallsInColumns`]),
-/// and the rows sorted for the Hooke kernel ([`RowClasses`]).
+/// and the rows sorted for the kernels ([`RowClasses`]).
 #[inline(always)]
 fn separations_on<L: Lanes>(
     balls: &BallColumns,
@@ -740,11 +753,7 @@ fn separations_on<L: Lanes>(
     ends: &[ContactEnds],
     out: &mut [Separation],
 ) -> (BallsInColumns, RowClasses) {
-    assert!(
-        out.len() == ends.len() && ends.len() <= RowBits::CAPACITY,
-        "a separation for each row of a block"
-    );
-    let checked = BallsInColumns::check(balls, ends);
+    let checked = check_block(balls, ends, out);
     let mut classes = RowClasses::default();
     let mut fours = ends.chunks_exact(LANES);
     let mut outs = out.chunks_exact_mut(LANES);
@@ -783,9 +792,7 @@ fn separations_on<L: Lanes>(
             ],
         );
         let zero = L::splat(0.0);
-        classes.touching =
-            (classes.touching).union(RowBits::placed(overlap.ge(zero).bits(), LANES * k));
-        classes.apart = (classes.apart).union(RowBits::placed(zero.gt(overlap).bits(), LANES * k));
+        classes.add_four(LANES * k, overlap.ge(zero).bits(), zero.gt(overlap).bits());
         let overlap = overlap.to_array();
         for (g, v) in [o0, o1, o2, o3].into_iter().zip(overlap) {
             g.overlap = v;
