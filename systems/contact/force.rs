@@ -26,6 +26,8 @@ use crate::systems::accumulate::{ForcesScattered, RunSums, add_run_rows, add_run
 use crate::systems::broadphase::{BallRun, ContactAdjacency};
 use crate::table::single_chunk;
 
+mod csb_groups;
+
 /// A wall as the kernel needs it, indexed by wall id.
 #[derive(Clone, Copy, Debug)]
 pub struct WallSnapshot {
@@ -306,10 +308,10 @@ pub fn run_kernel(
     columns: ContactColumns,
     sums: Option<RunSums>,
 ) {
+    let avx2 = avx2_groups();
     if let (ContactModel::HookeHistory(bb), ContactModel::HookeHistory(bw)) =
         (&models.ball_ball, &models.ball_wall)
     {
-        let avx2 = avx2_groups();
         match features.rotation {
             false => hooke_kernel::<false>(balls, walls, (bb, bw), (dt, avx2), columns, sums),
             true => hooke_kernel::<true>(balls, walls, (bb, bw), (dt, avx2), columns, sums),
@@ -327,23 +329,30 @@ pub fn run_kernel(
         linear_normal_kernel(balls, walls, columns, sums);
         return;
     }
+    let step = (dt, avx2);
     match (shear, features.rotation, viscous) {
         (false, false, false) => {
-            kernel::<false, false, false>(balls, walls, models, dt, columns, sums)
+            kernel::<false, false, false>(balls, walls, models, step, columns, sums)
         }
         (false, false, true) => {
-            kernel::<false, false, true>(balls, walls, models, dt, columns, sums)
+            kernel::<false, false, true>(balls, walls, models, step, columns, sums)
         }
         (true, false, false) => {
-            kernel::<true, false, false>(balls, walls, models, dt, columns, sums)
+            kernel::<true, false, false>(balls, walls, models, step, columns, sums)
         }
-        (true, false, true) => kernel::<true, false, true>(balls, walls, models, dt, columns, sums),
+        (true, false, true) => {
+            kernel::<true, false, true>(balls, walls, models, step, columns, sums)
+        }
         (false, true, false) => {
-            kernel::<false, true, false>(balls, walls, models, dt, columns, sums)
+            kernel::<false, true, false>(balls, walls, models, step, columns, sums)
         }
-        (false, true, true) => kernel::<false, true, true>(balls, walls, models, dt, columns, sums),
-        (true, true, false) => kernel::<true, true, false>(balls, walls, models, dt, columns, sums),
-        (true, true, true) => kernel::<true, true, true>(balls, walls, models, dt, columns, sums),
+        (false, true, true) => {
+            kernel::<false, true, true>(balls, walls, models, step, columns, sums)
+        }
+        (true, true, false) => {
+            kernel::<true, true, false>(balls, walls, models, step, columns, sums)
+        }
+        (true, true, true) => kernel::<true, true, true>(balls, walls, models, step, columns, sums),
     }
 }
 
@@ -351,7 +360,7 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     models: &ContactModels,
-    dt: f64,
+    step: (f64, Avx2),
     columns: ContactColumns,
     sums: Option<RunSums>,
 ) {
@@ -363,7 +372,7 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     match sums {
         None => for_each_block(columns, |ends, stiffness, scratch, out| {
             general_block::<SHEAR, ROTATION, VISCOUS>(
-                balls, walls, models, dt, ends, stiffness, scratch, out,
+                balls, walls, models, step, ends, stiffness, scratch, out,
             )
         }),
         Some(sums) => for_each_run_adding::<ROTATION>(
@@ -372,7 +381,7 @@ fn kernel<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
             #[inline(always)]
             |ends, stiffness, scratch, out| {
                 general_block::<SHEAR, ROTATION, VISCOUS>(
-                    balls, walls, models, dt, ends, stiffness, scratch, out,
+                    balls, walls, models, step, ends, stiffness, scratch, out,
                 )
             },
         ),
@@ -440,21 +449,22 @@ fn linear_normal_block(
 /// bodies are apart and hold no bond carries nothing under every law, so it is cleared as
 /// [`contact`] would clear it, without its kinematics, and left out of the adding; the
 /// Hooke-history law keeps its own path, which clears its shear history whatever the scene's
-/// shear.
+/// shear. Where the balls' law is CSB, its intact bonds go through the law [`LANES`] at a
+/// time ([`csb_groups`]), the other rows through [`contact`]: the same bits.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     balls: &BallColumns,
     walls: &[Option<WallSnapshot>],
     models: &ContactModels,
-    dt: f64,
+    (dt, avx2): (f64, Avx2),
     ends: &[ContactEnds],
     stiffness: &[ContactStiffness],
     scratch: &mut BlockScratch,
     mut out: BlockOutputs,
 ) -> Carrying {
-    let (separations, _, classes) =
-        block_separations(balls, walls, ends, &mut scratch.separations, avx2_groups());
+    let (separations, balls_checked, classes) =
+        block_separations(balls, walls, ends, &mut scratch.separations, avx2);
     let hooke = |m: &ContactModel| matches!(m, ContactModel::HookeHistory(_));
     let own_path = [hooke(&models.ball_ball), hooke(&models.ball_wall)];
     let mut cleared = RowBits::default();
@@ -465,7 +475,34 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     }
     out.clear_rows::<SHEAR, ROTATION>(cleared, separations);
     let carrying = RowBits::first(ends.len()).minus(cleared);
-    for i in carrying {
+    // intact bonds between balls through the lanes, the other rows one at a time
+    let one_at_a_time = match &models.ball_ball {
+        ContactModel::CompressionSofteningBond(p) => {
+            let block = CheckedBlock::new(balls_checked, ends, separations, &out);
+            // SAFETY: `block` was checked for this block's `out`, and its balls for `balls`
+            let groups = unsafe {
+                csb_groups::CsbGroups::<SHEAR, ROTATION, VISCOUS>::new(
+                    p,
+                    models.viscous,
+                    balls,
+                    dt,
+                    carrying,
+                    block,
+                    stiffness,
+                    &mut out,
+                )
+            };
+            let intact = groups.rows();
+            let left = match avx2 {
+                #[cfg(target_arch = "x86_64")]
+                Some(detected) => avx2::run(detected, groups),
+                _ => groups.one_at_a_time(),
+            };
+            carrying.minus(intact).union(left)
+        }
+        _ => carrying,
+    };
+    for i in one_at_a_time {
         contact::<SHEAR, ROTATION, VISCOUS>(
             balls,
             walls,
@@ -1497,7 +1534,9 @@ unsafe fn rows_of<T, F>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::model::{LinearParams, ViscousDamping};
+    use super::super::model::{
+        BondStrength, CsbParams, LinearParams, StrengthUnit, ViscousDamping,
+    };
     use super::super::stiffness::StiffnessRule;
     use super::*;
     use crate::rng::SimRng;
@@ -1514,6 +1553,8 @@ mod tests {
         ends: Vec<ContactEnds>,
         stiffness: Vec<ContactStiffness>,
         shear: Vec<ShearForce>,
+        /// The law state the first step starts from.
+        state: Vec<ContactState>,
     }
 
     fn scene() -> Scene {
@@ -1531,6 +1572,7 @@ mod tests {
             ends: Vec::new(),
             stiffness: Vec::new(),
             shear: Vec::new(),
+            state: Vec::new(),
         };
         for i in 0..n {
             let jitter = v3(&mut rng, 2e-5);
@@ -1563,6 +1605,7 @@ mod tests {
                 DVec3::ZERO
             };
             s.shear.push(ShearForce(history));
+            s.state.push(ContactState::default());
         }
         s
     }
@@ -1633,16 +1676,16 @@ mod tests {
                     hooke_kernel::<true>(&balls, &walls, hooke, (dt, avx2), columns, sums)
                 }
                 (true, false, false) => {
-                    kernel::<true, false, false>(&balls, &walls, &models, dt, columns, sums)
+                    kernel::<true, false, false>(&balls, &walls, &models, (dt, avx2), columns, sums)
                 }
                 (true, false, true) => {
-                    kernel::<true, false, true>(&balls, &walls, &models, dt, columns, sums)
+                    kernel::<true, false, true>(&balls, &walls, &models, (dt, avx2), columns, sums)
                 }
                 (true, true, false) => {
-                    kernel::<true, true, false>(&balls, &walls, &models, dt, columns, sums)
+                    kernel::<true, true, false>(&balls, &walls, &models, (dt, avx2), columns, sums)
                 }
                 (true, true, true) => {
-                    kernel::<true, true, true>(&balls, &walls, &models, dt, columns, sums)
+                    kernel::<true, true, true>(&balls, &walls, &models, (dt, avx2), columns, sums)
                 }
             }
         })
@@ -1680,7 +1723,7 @@ mod tests {
         let mut ball_force = vec![Force::default(); n];
         let mut ball_torque = vec![Torque::default(); n];
         let mut out: Outputs = (
-            vec![ContactState::default(); rows],
+            s.state.clone(),
             vec![ContactReading::default(); rows],
             s.shear.clone(),
             vec![ContactForce::default(); rows],
@@ -1724,7 +1767,14 @@ mod tests {
             if fast {
                 linear_normal_kernel(&balls, &walls, columns, sums);
             } else {
-                kernel::<false, false, false>(&balls, &walls, &models, 1e-7, columns, sums);
+                kernel::<false, false, false>(
+                    &balls,
+                    &walls,
+                    &models,
+                    (1e-7, avx2_groups()),
+                    columns,
+                    sums,
+                );
             }
         });
         (out, ball_force)
@@ -1789,7 +1839,7 @@ mod tests {
             &BallColumns,
             &[Option<WallSnapshot>],
             &ContactModels,
-            f64,
+            (f64, Avx2),
             ContactColumns,
             Option<RunSums>,
         );
@@ -1845,7 +1895,7 @@ mod tests {
                 run_kernel(&balls, &walls, &models, features, dt, columns, sums)
             });
             let (general, ..) = two_steps(&s, None, |columns, sums| {
-                direct(&balls, &walls, &models, dt, columns, sums)
+                direct(&balls, &walls, &models, (dt, avx2_groups()), columns, sums)
             });
             assert!(bits(&dispatched) == bits(&general), "case {k}");
         }
@@ -1947,6 +1997,145 @@ mod tests {
         let mut unordered = adj.clone();
         unordered.own_first.clear();
         assert!(!unordered.runs_cover(n, rows), "a table in another order");
+    }
+
+    /// The scene with CSB states on its ball-ball rows: most bonded, with reference and
+    /// plastic overlaps that let some yield this step, some bonded and yielded, some not
+    /// bonded; the walls' rows unbonded.
+    fn csb_scene() -> Scene {
+        let mut s = scene();
+        let mut rng = SimRng::seeded(13);
+        for (e, state) in s.ends.iter().zip(&mut s.state) {
+            if e.is_wall() {
+                continue;
+            }
+            let draw = rng.uniform();
+            state.flags = if draw < 0.75 {
+                flags::BONDED
+            } else if draw < 0.85 {
+                flags::BONDED | flags::YIELDED
+            } else {
+                0
+            };
+            state.reference_overlap = rng.range(-1e-5, 1e-5);
+            state.plastic_overlap = state.reference_overlap + rng.range(0.0, 2e-6);
+            if state.has(flags::YIELDED) {
+                state.yield_force = rng.range(0.05, 0.2);
+            }
+        }
+        s
+    }
+
+    /// Two steps of [`csb_scene`] with the CSB law between balls and a linear one on the
+    /// walls, through the general kernel with its intact bonds on the lanes `Some(avx2)`
+    /// ([`F64s`] for `Some(None)`), or through [`contact`] for every row (`None`).
+    fn csb_steps(
+        s: &Scene,
+        shear: bool,
+        rotation: bool,
+        viscous: bool,
+        lanes: Option<Avx2>,
+    ) -> Outputs {
+        let csb = CsbParams {
+            stiffness: StiffnessRule::Direct { kn: 1e4, ks: 7e3 },
+            friction: 0.3,
+            strength: BondStrength {
+                tensile: 1.0,
+                shear: 0.12,
+                unit: StrengthUnit::Force,
+            },
+            yield_strain: 0.1,
+            rsc: 0.3,
+        };
+        let models = ContactModels {
+            ball_ball: ContactModel::CompressionSofteningBond(csb),
+            ball_wall: ContactModel::Linear(LinearParams {
+                stiffness: StiffnessRule::Direct { kn: 1e4, ks: 7e3 },
+                friction: 0.3,
+            }),
+            viscous: viscous.then_some(ViscousDamping {
+                normal_ratio: 0.2,
+                shear_ratio: 0.1,
+            }),
+        };
+        let (balls, walls) = bodies(s);
+        let dt = 1e-7;
+        let (out, ..) = two_steps(s, None, |columns, _| {
+            macro_rules! kernels {
+                ($($s:literal, $r:literal, $v:literal;)*) => {
+                    match (shear, rotation, viscous, lanes) {
+                        $(
+                            ($s, $r, $v, Some(avx2)) => {
+                                kernel::<$s, $r, $v>(&balls, &walls, &models, (dt, avx2), columns, None)
+                            }
+                            ($s, $r, $v, None) => for_each_block(columns, |ends, stiffness, _, mut out| {
+                                for (i, e) in ends.iter().enumerate() {
+                                    let g = separation(&balls, &walls, *e);
+                                    contact::<$s, $r, $v>(
+                                        &balls, &walls, &models, dt, *e, stiffness[i], g, out.row(i),
+                                    );
+                                }
+                                None
+                            }),
+                        )*
+                    }
+                };
+            }
+            kernels! {
+                false, false, false; false, false, true; false, true, false; false, true, true;
+                true, false, false; true, false, true; true, true, false; true, true, true;
+            }
+        });
+        out
+    }
+
+    /// The general kernel, its intact CSB bonds on lanes (arrays, and AVX2 registers where the
+    /// processor has them), gives the bits of `contact` on every row, over bonds that stay
+    /// intact, yield, break in tension and break in shear, with each combination of shear,
+    /// rotation and dashpots.
+    #[test]
+    fn csb_groups_give_the_bits_of_contact_one_row_at_a_time() {
+        let s = csb_scene();
+        let was_intact = |i: usize| {
+            !s.ends[i].is_wall()
+                && s.state[i].flags & (flags::BONDED | flags::YIELDED) == flags::BONDED
+        };
+        for shear in [false, true] {
+            for rotation in [false, true] {
+                for viscous in [false, true] {
+                    let case = format!("shear {shear}, rotation {rotation}, viscous {viscous}");
+                    let one = csb_steps(&s, shear, rotation, viscous, None);
+                    for lanes in [None, avx2_groups()] {
+                        let on_lanes = csb_steps(&s, shear, rotation, viscous, Some(lanes));
+                        assert!(
+                            bits(&on_lanes) == bits(&one),
+                            "{case}, AVX2 {}",
+                            lanes.is_some()
+                        );
+                    }
+                    // what the scene's intact bonds did over the two steps
+                    let mut seen = [0; 4];
+                    for (i, state) in one.0.iter().enumerate().filter(|&(i, _)| was_intact(i)) {
+                        let k = if state.has(flags::YIELDED) {
+                            1
+                        } else if !state.has(flags::BROKEN) {
+                            0
+                        } else if one.1[i].normal_force > 0.0 {
+                            // in compression: the shear strength gave
+                            3
+                        } else {
+                            2
+                        };
+                        seen[k] += 1;
+                    }
+                    let in_shear = if shear { seen[3] > 2 } else { seen[3] == 0 };
+                    assert!(
+                        seen[0] > 20 && seen[1] > 2 && seen[2] > 2 && in_shear,
+                        "{case}: intact, yielded, broken in tension, in shear {seen:?}"
+                    );
+                }
+            }
+        }
     }
 
     fn bits(o: &Outputs) -> Vec<u64> {

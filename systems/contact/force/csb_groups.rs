@@ -1,0 +1,275 @@
+//! Intact compression-softening bonds through the law [`LANES`] at a time.
+//!
+//! In the paper's sample most listed rows are bonds between two balls that neither yield nor
+//! break in a step. For such a row [`contact`](super::contact) takes one path
+//! through the law: the elastic normal force, the shear force turned onto the new tangent
+//! plane and incremented, the dashpots. That path runs here on lanes, operation for operation,
+//! so each row gets its bits. A lane whose bond would yield or break this step is left
+//! untouched and handed back, and `contact` runs it from the same inputs.
+
+use super::super::model::{CsbParams, ViscousDamping};
+use super::super::row_bits::RowBits;
+use super::super::stiffness::PairSize;
+use super::{BallColumns, BlockOutputs, CheckedBlock, rows_of};
+use crate::components::{ContactReading, ContactStiffness, flags};
+use crate::systems::lanes::{F64s, LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
+use glam::DVec3;
+
+/// A block's intact bonds, bonded and not yielded, between two balls, through the law
+/// [`LANES`] at a time, as [`LaneWork`], so that they run on AVX2 registers inside one call a
+/// block. Gives back the rows left to [`contact`](super::contact): the last few, fewer than
+/// a group, and those whose bond yields or breaks this step. Made only by
+/// [`CsbGroups::new`], which checks what the groups then read unchecked.
+pub(super) struct CsbGroups<
+    'a,
+    'b,
+    'o,
+    const SHEAR: bool,
+    const ROTATION: bool,
+    const VISCOUS: bool,
+> {
+    p: &'a CsbParams,
+    viscous: Option<ViscousDamping>,
+    balls: &'a BallColumns<'b>,
+    dt: f64,
+    rows: RowBits,
+    block: CheckedBlock<'a>,
+    stiffness: &'a [ContactStiffness],
+    out: &'a mut BlockOutputs<'o>,
+}
+
+impl<'a, 'b, 'o, const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
+    CsbGroups<'a, 'b, 'o, SHEAR, ROTATION, VISCOUS>
+{
+    /// The groups of the intact bonds among a block's rows `rows`: only they can go through
+    /// the lanes, any other state takes a branch of the law.
+    ///
+    /// # Safety
+    /// `block` was made for this block's `out` ([`CheckedBlock::new`]), from a
+    /// [`BallsInColumns`](super::BallsInColumns) checked against `balls`. The types carry
+    /// these checks; they do not tie them to the columns passed beside them. That the rows
+    /// and the stiffnesses are the block's is checked here, once a block.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn new(
+        p: &'a CsbParams,
+        viscous: Option<ViscousDamping>,
+        balls: &'a BallColumns<'b>,
+        dt: f64,
+        rows: RowBits,
+        block: CheckedBlock<'a>,
+        stiffness: &'a [ContactStiffness],
+        out: &'a mut BlockOutputs<'o>,
+    ) -> Self {
+        let ends = block.ends;
+        assert!(
+            rows.below(ends.len()) && stiffness.len() == ends.len(),
+            "the rows are the block's"
+        );
+        let mut intact = RowBits::default();
+        for i in rows {
+            let f = out.state[i].flags & (flags::BONDED | flags::YIELDED);
+            if f == flags::BONDED && !ends[i].is_wall() {
+                intact = intact.with(i);
+            }
+        }
+        Self {
+            p,
+            viscous,
+            balls,
+            dt,
+            rows: intact,
+            block,
+            stiffness,
+            out,
+        }
+    }
+    /// The rows that go through the lanes.
+    pub(super) fn rows(&self) -> RowBits {
+        self.rows
+    }
+}
+
+impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool> LaneWork
+    for CsbGroups<'_, '_, '_, SHEAR, ROTATION, VISCOUS>
+{
+    type Output = RowBits;
+    #[inline(always)]
+    fn run<L: Lanes>(mut self) -> RowBits {
+        let mut rows = self.rows;
+        let mut left = RowBits::default();
+        while rows.count() >= LANES {
+            let group: [usize; LANES] = std::array::from_fn(|_| rows.take_lowest());
+            // SAFETY: the rows come out of `rows` in increasing order, and `rows` holds only
+            // rows `new` made (`CsbGroups::rows`)
+            left = left.union(unsafe { self.group::<L>(group) });
+        }
+        left.union(rows)
+    }
+    /// On arrays ([`F64s`], packed by the compiler): the same bits.
+    #[inline(always)]
+    fn one_at_a_time(self) -> RowBits {
+        self.run::<F64s>()
+    }
+}
+
+impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
+    CsbGroups<'_, '_, '_, SHEAR, ROTATION, VISCOUS>
+{
+    /// One group of intact bonds: `contact`'s path for a bond that stays intact, on the
+    /// lanes `L`. Stores the rows whose bond stays intact and returns the others, untouched.
+    ///
+    /// # Safety
+    /// `rows` increase strictly and are rows of [`CsbGroups::rows`]: ball-ball rows below
+    /// the block's length, which every column of the block has ([`CsbGroups::new`]).
+    #[inline(always)]
+    unsafe fn group<L: Lanes>(&mut self, rows: [usize; LANES]) -> RowBits {
+        let Self {
+            p,
+            viscous,
+            balls,
+            dt,
+            block: CheckedBlock { ends, separations },
+            stiffness,
+            ref mut out,
+            ..
+        } = *self;
+        // SAFETY (each `get_unchecked` on a row): every row is below the block's length,
+        // which every column of the block has (the function's contract)
+        let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });
+        let a = each(row_ends, |e| e.a as usize);
+        let b = each(row_ends, |e| e.b as usize);
+        // SAFETY (each `get_unchecked` on a ball): every ball of the block's rows is below the
+        // length of every ball column (`BallsInColumns`, in `CheckedBlock`), and these rows
+        // are ball-ball
+        let radius = |i: usize| unsafe { balls.radius.get_unchecked(i).0 };
+        let separation = |i: usize| unsafe { separations.get_unchecked(i) };
+        let n = L::gather3(each(rows, |i| &separation(i).normal));
+        let overlap = L::from_fn(|l| separation(rows[l]).overlap);
+        let (ra_one, rb_one) = (each(a, radius), each(b, radius));
+        let (ra, rb) = (L::from_fn(|l| ra_one[l]), L::from_fn(|l| rb_one[l]));
+        let zero3 = Vec3s::<L>::zero();
+        // geometry::ball_ball_motion; velocities matter only to shear and dashpots
+        let (va, vb) = if SHEAR || VISCOUS {
+            let velocity = |i: usize| unsafe { &balls.velocity.get_unchecked(i).0 };
+            (L::gather3(each(a, velocity)), L::gather3(each(b, velocity)))
+        } else {
+            (zero3, zero3)
+        };
+        let half = L::splat(0.5);
+        let (arm_a, arm_b) = (ra - half * overlap, rb - half * overlap);
+        let mut relative_velocity = vb - va;
+        if ROTATION {
+            let spin = |i: usize| unsafe { &balls.angular_velocity.get_unchecked(i).0 };
+            let (wa, wb) = (L::gather3(each(a, spin)), L::gather3(each(b, spin)));
+            relative_velocity =
+                relative_velocity - (wb.cross(n).scaled(arm_b) + wa.cross(n).scaled(arm_a));
+        }
+        // compression_softening_bond::normal_force of a bond that neither yields nor breaks
+        let stiffness = each(rows, |i| unsafe { *stiffness.get_unchecked(i) });
+        let state = each(rows, |i| unsafe { out.state.get_unchecked(i) });
+        let kn = L::from_fn(|l| stiffness[l].kn);
+        let plastic = L::from_fn(|l| state[l].plastic_overlap);
+        let reference = L::from_fn(|l| state[l].reference_overlap);
+        let strength: [(f64, f64); LANES] =
+            std::array::from_fn(|l| p.strength.forces(PairSize::balls(ra_one[l], rb_one[l])));
+        let trial = kn * (overlap - plastic);
+        let yield_overlap = reference + L::splat(p.yield_strain) * (ra + rb);
+        let tensile = L::from_fn(|l| strength[l].0);
+        // false for NaN, which `contact` then meets itself
+        let mut intact = yield_overlap.gt(overlap).and(trial.ge(-tensile));
+        let normal_force = trial;
+        let mut total = zero3;
+        let mut spring = zero3;
+        if SHEAR || VISCOUS {
+            let vn = relative_velocity.dot(n);
+            let vt = relative_velocity - n.scaled(vn);
+            let ks = L::from_fn(|l| stiffness[l].ks);
+            if SHEAR {
+                // shear::update of a bond that holds: rotate_onto_plane, then the increment
+                let fs = L::gather3(each(rows, |i| unsafe { &out.shear.get_unchecked(i).0 }));
+                let zero = L::splat(0.0);
+                let before = fs.length_squared();
+                let projected = fs - n.scaled(fs.dot(n));
+                let after = projected.length_squared();
+                let turned = after
+                    .gt(zero)
+                    .select3(projected.scaled((before / after).sqrt()), zero3);
+                let rotated = before.ne(zero).select3(turned, fs);
+                let f = rotated - vt.scaled(L::splat(dt)).scaled(ks);
+                let shear_strength = L::from_fn(|l| strength[l].1);
+                intact = intact.and((shear_strength * shear_strength).ge(f.length_squared()));
+                spring = f;
+                total = total + f;
+            }
+            if VISCOUS && let Some(v) = viscous {
+                let mass = |i: usize| unsafe { balls.mass.get_unchecked(i).0 };
+                let (ma, mb) = (L::from_fn(|l| mass(a[l])), L::from_fn(|l| mass(b[l])));
+                let m_eff = mb.is_finite().select(ma * mb / (ma + mb), ma);
+                let normal = L::splat(2.0 * v.normal_ratio) * (m_eff * kn).sqrt() * vn;
+                total = total - n.scaled(normal);
+                if SHEAR {
+                    total = total - vt.scaled(L::splat(2.0 * v.shear_ratio) * (m_eff * ks).sqrt());
+                }
+            }
+        }
+        total = total + n.scaled(normal_force);
+        let torque = n.cross(total);
+        let (on_a, on_b) = (torque.scaled(-arm_a), torque.scaled(-arm_b));
+        let (normal_force, overlap) = (normal_force.to_array(), overlap.to_array());
+        let reading = |l: usize| ContactReading {
+            normal_force: normal_force[l],
+            overlap: overlap[l],
+        };
+        if intact.bits() == (1 << LANES) - 1 {
+            // SAFETY (each `rows_of`): the rows increase inside the block (the contract)
+            for (l, &i) in rows.iter().enumerate() {
+                *unsafe { out.reading.get_unchecked_mut(i) } = reading(l);
+            }
+            if SHEAR {
+                L::scatter3(spring, unsafe { rows_of(out.shear, rows, |r| &mut r.0) });
+            }
+            L::scatter3(total, unsafe { rows_of(out.force, rows, |r| &mut r.0) });
+            if ROTATION {
+                L::scatter3(on_a, unsafe { rows_of(out.moments, rows, |m| &mut m.on_a) });
+                L::scatter3(on_b, unsafe { rows_of(out.moments, rows, |m| &mut m.on_b) });
+            }
+            return RowBits::default();
+        }
+        // a bond yields or breaks: its row is left as it was, for `contact`
+        let (spring, force, on_a, on_b) = (
+            vectors(spring),
+            vectors(total),
+            vectors(on_a),
+            vectors(on_b),
+        );
+        let mut left = RowBits::default();
+        for (l, &i) in rows.iter().enumerate() {
+            if !intact.get(l) {
+                left = left.with(i);
+                continue;
+            }
+            // SAFETY: `i` is below the block's length, which every column has
+            unsafe {
+                *out.reading.get_unchecked_mut(i) = reading(l);
+                if SHEAR {
+                    out.shear.get_unchecked_mut(i).0 = spring[l];
+                }
+                out.force.get_unchecked_mut(i).0 = force[l];
+                if ROTATION {
+                    let m = out.moments.get_unchecked_mut(i);
+                    m.on_a = on_a[l];
+                    m.on_b = on_b[l];
+                }
+            }
+        }
+        left
+    }
+}
+
+/// Each lane of `v` as a vector (no closure: one would take lanes out of line).
+#[inline(always)]
+fn vectors<L: Lanes>(v: Vec3s<L>) -> [DVec3; LANES] {
+    let (x, y, z) = (v.x.to_array(), v.y.to_array(), v.z.to_array());
+    std::array::from_fn(|l| DVec3::new(x[l], y[l], z[l]))
+}
