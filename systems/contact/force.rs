@@ -1717,6 +1717,16 @@ mod tests {
     fn two_steps(
         s: &Scene,
         runs: Option<&[BallRun]>,
+        kernel: impl FnMut(ContactColumns, Option<RunSums>),
+    ) -> (Outputs, Vec<Force>, Vec<Torque>) {
+        steps_of(s, 2, runs, kernel)
+    }
+
+    /// [`two_steps`] with `count` steps, the last adding onto the sums over `runs`.
+    fn steps_of(
+        s: &Scene,
+        count: usize,
+        runs: Option<&[BallRun]>,
         mut kernel: impl FnMut(ContactColumns, Option<RunSums>),
     ) -> (Outputs, Vec<Force>, Vec<Torque>) {
         let (n, rows) = (s.position.len(), s.ends.len());
@@ -1729,8 +1739,8 @@ mod tests {
             vec![ContactForce::default(); rows],
             vec![ContactMoments::default(); rows],
         );
-        for step in 0..2 {
-            let sums = runs.filter(|_| step == 1).map(|runs| RunSums {
+        for step in 0..count {
+            let sums = runs.filter(|_| step + 1 == count).map(|runs| RunSums {
                 runs,
                 force: &mut ball_force,
                 torque: &mut ball_torque,
@@ -1999,9 +2009,11 @@ mod tests {
         assert!(!unordered.runs_cover(n, rows), "a table in another order");
     }
 
-    /// The scene with CSB states on its ball-ball rows: most bonded, with reference and
-    /// plastic overlaps that let some yield this step, some bonded and yielded, some not
-    /// bonded; the walls' rows unbonded.
+    /// The scene with CSB states on its ball-ball rows: most neighbours' rows bonded, with
+    /// reference and plastic overlaps that let some yield this step, some bonded and
+    /// yielded, some not bonded; a tenth of the next neighbours' rows bonded (they are far
+    /// apart, and break in tension); the walls' rows unbonded; most shear histories well
+    /// inside the bonds' shear strength.
     fn csb_scene() -> Scene {
         let mut s = scene();
         let mut rng = SimRng::seeded(13);
@@ -2010,9 +2022,10 @@ mod tests {
                 continue;
             }
             let draw = rng.uniform();
-            state.flags = if draw < 0.75 {
+            let bonded = if e.b == e.a + 1 { 0.75 } else { 0.1 };
+            state.flags = if draw < bonded {
                 flags::BONDED
-            } else if draw < 0.85 {
+            } else if draw < bonded + 0.1 {
                 flags::BONDED | flags::YIELDED
             } else {
                 0
@@ -2023,6 +2036,12 @@ mod tests {
                 state.yield_force = rng.range(0.05, 0.2);
             }
         }
+        // most shear histories well inside the bonds' strength, a few near it
+        for shear in &mut s.shear {
+            if rng.uniform() < 0.75 {
+                shear.0 *= 0.3;
+            }
+        }
         s
     }
 
@@ -2031,9 +2050,8 @@ mod tests {
     /// ([`F64s`] for `Some(None)`), or through [`contact`] for every row (`None`).
     fn csb_steps(
         s: &Scene,
-        shear: bool,
-        rotation: bool,
-        viscous: bool,
+        count: usize,
+        (shear, rotation, viscous): (bool, bool, bool),
         lanes: Option<Avx2>,
     ) -> Outputs {
         let csb = CsbParams {
@@ -2044,7 +2062,7 @@ mod tests {
                 shear: 0.12,
                 unit: StrengthUnit::Force,
             },
-            yield_strain: 0.1,
+            yield_strain: 0.17,
             rsc: 0.3,
         };
         let models = ContactModels {
@@ -2060,7 +2078,7 @@ mod tests {
         };
         let (balls, walls) = bodies(s);
         let dt = 1e-7;
-        let (out, ..) = two_steps(s, None, |columns, _| {
+        let (out, ..) = steps_of(s, count, None, |columns, _| {
             macro_rules! kernels {
                 ($($s:literal, $r:literal, $v:literal;)*) => {
                     match (shear, rotation, viscous, lanes) {
@@ -2090,48 +2108,71 @@ mod tests {
     }
 
     /// The general kernel, its intact CSB bonds on lanes (arrays, and AVX2 registers where the
-    /// processor has them), gives the bits of `contact` on every row, over bonds that stay
-    /// intact, yield, break in tension and break in shear, with each combination of shear,
-    /// rotation and dashpots.
+    /// processor has them), gives the bits of `contact` on every row, after one step and
+    /// after two, with each combination of shear, rotation and dashpots: over bonds that
+    /// stay intact, yield, break with a tensile force (in tension, or in shear while pulled)
+    /// and break in shear while pressed; and in the first step over groups whose four bonds
+    /// all stay intact and groups with a lane left to `contact`.
     #[test]
     fn csb_groups_give_the_bits_of_contact_one_row_at_a_time() {
+        assert_eq!(
+            ROWS_PER_TASK % BLOCK,
+            0,
+            "the blocks below are the kernel's"
+        );
         let s = csb_scene();
-        let was_intact = |i: usize| {
-            !s.ends[i].is_wall()
-                && s.state[i].flags & (flags::BONDED | flags::YIELDED) == flags::BONDED
+        let intact = |state: &ContactState| {
+            state.flags & (flags::BONDED | flags::YIELDED | flags::BROKEN) == flags::BONDED
         };
+        let was_intact = |i: usize| !s.ends[i].is_wall() && intact(&s.state[i]);
         for shear in [false, true] {
             for rotation in [false, true] {
                 for viscous in [false, true] {
+                    let features = (shear, rotation, viscous);
                     let case = format!("shear {shear}, rotation {rotation}, viscous {viscous}");
-                    let one = csb_steps(&s, shear, rotation, viscous, None);
-                    for lanes in [None, avx2_groups()] {
-                        let on_lanes = csb_steps(&s, shear, rotation, viscous, Some(lanes));
-                        assert!(
-                            bits(&on_lanes) == bits(&one),
-                            "{case}, AVX2 {}",
-                            lanes.is_some()
-                        );
+                    let [first, both] = [1, 2].map(|count| {
+                        let one = csb_steps(&s, count, features, None);
+                        for lanes in [None, avx2_groups()] {
+                            let on_lanes = csb_steps(&s, count, features, Some(lanes));
+                            assert!(
+                                bits(&on_lanes) == bits(&one),
+                                "{case}, {count} steps, AVX2 {}",
+                                lanes.is_some()
+                            );
+                        }
+                        one
+                    });
+                    // the first step's groups: the intact bonds of each block, four at a time
+                    let mut groups = [0; 2];
+                    for block in (0..s.ends.len()).collect::<Vec<_>>().chunks(BLOCK) {
+                        let rows: Vec<usize> =
+                            block.iter().copied().filter(|&i| was_intact(i)).collect();
+                        for group in rows.chunks_exact(LANES) {
+                            groups[group.iter().all(|&i| intact(&first.0[i])) as usize] += 1;
+                        }
                     }
+                    assert!(
+                        groups.iter().all(|&g| g >= 2),
+                        "{case}: groups with a lane left, groups all intact {groups:?}"
+                    );
                     // what the scene's intact bonds did over the two steps
                     let mut seen = [0; 4];
-                    for (i, state) in one.0.iter().enumerate().filter(|&(i, _)| was_intact(i)) {
+                    for (i, state) in both.0.iter().enumerate().filter(|&(i, _)| was_intact(i)) {
                         let k = if state.has(flags::YIELDED) {
                             1
                         } else if !state.has(flags::BROKEN) {
                             0
-                        } else if one.1[i].normal_force > 0.0 {
-                            // in compression: the shear strength gave
+                        } else if both.1[i].normal_force > 0.0 {
                             3
                         } else {
                             2
                         };
                         seen[k] += 1;
                     }
-                    let in_shear = if shear { seen[3] > 2 } else { seen[3] == 0 };
+                    let pressed = if shear { seen[3] >= 1 } else { seen[3] == 0 };
                     assert!(
-                        seen[0] > 20 && seen[1] > 2 && seen[2] > 2 && in_shear,
-                        "{case}: intact, yielded, broken in tension, in shear {seen:?}"
+                        seen[0] > 20 && seen[1] >= 2 && seen[2] >= 2 && pressed,
+                        "{case}: intact, yielded, broken pulled, broken pressed {seen:?}"
                     );
                 }
             }

@@ -4,8 +4,9 @@
 //! break in a step. For such a row [`contact`](super::contact) takes one path
 //! through the law: the elastic normal force, the shear force turned onto the new tangent
 //! plane and incremented, the dashpots. That path runs here on lanes, operation for operation,
-//! so each row gets its bits. A lane whose bond would yield or break this step is left
-//! untouched and handed back, and `contact` runs it from the same inputs.
+//! so each row gets its bits. A lane whose bond would yield or break this step, or whose
+//! force is not finite, is left untouched and handed back, and `contact` runs it from the
+//! same inputs.
 
 use super::super::model::{CsbParams, ViscousDamping};
 use super::super::row_bits::RowBits;
@@ -18,8 +19,8 @@ use glam::DVec3;
 /// A block's intact bonds, bonded and not yielded, between two balls, through the law
 /// [`LANES`] at a time, as [`LaneWork`], so that they run on AVX2 registers inside one call a
 /// block. Gives back the rows left to [`contact`](super::contact): the last few, fewer than
-/// a group, and those whose bond yields or breaks this step. Made only by
-/// [`CsbGroups::new`], which checks what the groups then read unchecked.
+/// a group, and those whose bond yields or breaks this step or whose force is not finite.
+/// Made only by [`CsbGroups::new`], which checks what the groups then read unchecked.
 pub(super) struct CsbGroups<
     'a,
     'b,
@@ -134,14 +135,18 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             ref mut out,
             ..
         } = *self;
+        debug_assert!(
+            rows.windows(2).all(|w| w[0] < w[1]) && rows[LANES - 1] < ends.len(),
+            "a group's rows increase inside its block"
+        );
         // SAFETY (each `get_unchecked` on a row): every row is below the block's length,
         // which every column of the block has (the function's contract)
         let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });
         let a = each(row_ends, |e| e.a as usize);
         let b = each(row_ends, |e| e.b as usize);
         // SAFETY (each `get_unchecked` on a ball): every ball of the block's rows is below the
-        // length of every ball column (`BallsInColumns`, in `CheckedBlock`), and these rows
-        // are ball-ball
+        // length of every ball column (the `BallsInColumns` that `CheckedBlock` was made
+        // from), and these rows are ball-ball
         let radius = |i: usize| unsafe { balls.radius.get_unchecked(i).0 };
         let separation = |i: usize| unsafe { separations.get_unchecked(i) };
         let n = L::gather3(each(rows, |i| &separation(i).normal));
@@ -176,7 +181,7 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
         let trial = kn * (overlap - plastic);
         let yield_overlap = reference + L::splat(p.yield_strain) * (ra + rb);
         let tensile = L::from_fn(|l| strength[l].0);
-        // false for NaN, which `contact` then meets itself
+        // false for NaN, as the force's finite check below: `contact` meets those itself
         let mut intact = yield_overlap.gt(overlap).and(trial.ge(-tensile));
         let normal_force = trial;
         let mut total = zero3;
@@ -214,18 +219,26 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             }
         }
         total = total + n.scaled(normal_force);
+        intact = intact.and(
+            total
+                .x
+                .is_finite()
+                .and(total.y.is_finite())
+                .and(total.z.is_finite()),
+        );
         let torque = n.cross(total);
         let (on_a, on_b) = (torque.scaled(-arm_a), torque.scaled(-arm_b));
-        let (normal_force, overlap) = (normal_force.to_array(), overlap.to_array());
-        let reading = |l: usize| ContactReading {
-            normal_force: normal_force[l],
-            overlap: overlap[l],
-        };
+        // each reading straight from the registers: two arrays taken once a group cost 7%
+        // more instructions (docs/performance.md, "Twenty-seventh session")
         if intact.bits() == (1 << LANES) - 1 {
-            // SAFETY (each `rows_of`): the rows increase inside the block (the contract)
             for (l, &i) in rows.iter().enumerate() {
-                *unsafe { out.reading.get_unchecked_mut(i) } = reading(l);
+                // SAFETY: `i` is below the block's length, which every column has
+                *unsafe { out.reading.get_unchecked_mut(i) } = ContactReading {
+                    normal_force: normal_force.to_array()[l],
+                    overlap: overlap.to_array()[l],
+                };
             }
+            // SAFETY (each `rows_of`): the rows increase inside the block (the contract)
             if SHEAR {
                 L::scatter3(spring, unsafe { rows_of(out.shear, rows, |r| &mut r.0) });
             }
@@ -236,7 +249,8 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             }
             return RowBits::default();
         }
-        // a bond yields or breaks: its row is left as it was, for `contact`
+        // a bond yields or breaks, or a force is not finite: its row is left as it was, for
+        // `contact`
         let (spring, force, on_a, on_b) = (
             vectors(spring),
             vectors(total),
@@ -251,7 +265,10 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             }
             // SAFETY: `i` is below the block's length, which every column has
             unsafe {
-                *out.reading.get_unchecked_mut(i) = reading(l);
+                *out.reading.get_unchecked_mut(i) = ContactReading {
+                    normal_force: normal_force.to_array()[l],
+                    overlap: overlap.to_array()[l],
+                };
                 if SHEAR {
                     out.shear.get_unchecked_mut(i).0 = spring[l];
                 }
