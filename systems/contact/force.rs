@@ -1356,6 +1356,24 @@ impl<'b> CheckedBlock<'b> {
         );
         Self { ends, separations }
     }
+    /// The bodies `a` and `b` of a group's rows, read unchecked: what both kernels' groups
+    /// gather first.
+    ///
+    /// # Safety
+    /// `rows` increase strictly and lie below the block's length.
+    #[inline(always)]
+    unsafe fn group_bodies(&self, rows: [usize; LANES]) -> ([usize; LANES], [usize; LANES]) {
+        debug_assert!(
+            rows.windows(2).all(|w| w[0] < w[1]) && rows[LANES - 1] < self.ends.len(),
+            "a group's rows increase inside its block"
+        );
+        // SAFETY: every row is below the block's length (the function's contract)
+        let row_ends = each(rows, |i| unsafe { *self.ends.get_unchecked(i) });
+        (
+            each(row_ends, |e| e.a as usize),
+            each(row_ends, |e| e.b as usize),
+        )
+    }
 }
 
 /// [`LANES`] touching ball-ball rows of a block, increasing, each below the block's length:
@@ -1384,18 +1402,13 @@ unsafe fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     balls: &BallColumns,
     dt: f64,
     TouchingGroup(rows): TouchingGroup,
-    CheckedBlock { ends, separations }: CheckedBlock,
+    block: CheckedBlock,
     out: &mut BlockOutputs,
 ) {
-    debug_assert!(
-        rows.windows(2).all(|w| w[0] < w[1]) && rows[LANES - 1] < ends.len(),
-        "a group's rows increase inside its block"
-    );
-    // SAFETY (each `get_unchecked` on a row): every row is below the block's length, which
-    // every column of the block has (`CheckedBlock`, `TouchingGroup`)
-    let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });
-    let a = each(row_ends, |e| e.a as usize);
-    let b = each(row_ends, |e| e.b as usize);
+    // SAFETY (this and each `get_unchecked` on a row): every row is below the block's
+    // length, which every column of the block has (`CheckedBlock`, `TouchingGroup`)
+    let (a, b) = unsafe { block.group_bodies(rows) };
+    let separations = block.separations;
     // SAFETY (each `get_unchecked` on a ball): every ball of the block's rows is below the
     // length of every ball column (`BallsInColumns`), and these rows are ball-ball
     let velocity = |i: usize| unsafe { &balls.velocity.get_unchecked(i).0 };

@@ -130,20 +130,15 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             viscous,
             balls,
             dt,
-            block: CheckedBlock { ends, separations },
+            block,
             stiffness,
             ref mut out,
             ..
         } = *self;
-        debug_assert!(
-            rows.windows(2).all(|w| w[0] < w[1]) && rows[LANES - 1] < ends.len(),
-            "a group's rows increase inside its block"
-        );
-        // SAFETY (each `get_unchecked` on a row): every row is below the block's length,
-        // which every column of the block has (the function's contract)
-        let row_ends = each(rows, |i| unsafe { *ends.get_unchecked(i) });
-        let a = each(row_ends, |e| e.a as usize);
-        let b = each(row_ends, |e| e.b as usize);
+        // SAFETY (this and each `get_unchecked` on a row): every row is below the block's
+        // length, which every column of the block has (the function's contract)
+        let (a, b) = unsafe { block.group_bodies(rows) };
+        let separations = block.separations;
         // SAFETY (each `get_unchecked` on a ball): every ball of the block's rows is below the
         // length of every ball column (the `BallsInColumns` that `CheckedBlock` was made
         // from), and these rows are ball-ball
