@@ -18,23 +18,31 @@ use glam::DVec3;
 
 use super::{LaneMask, LaneWork, Lanes, Vec3s, each};
 
-/// The proof that this processor has AVX2, which every function of this module needs: made
-/// only by [`detect`].
+/// The proof that this processor has AVX2 (and POPCNT and BMI1), which every function of
+/// this module needs: made only by [`detect`].
 #[derive(Clone, Copy, Debug)]
 pub struct Detected(());
 
-/// [`Detected`] where the processor has AVX2 (a cached test, cheap to repeat).
+/// [`Detected`] where the processor has AVX2, and with it POPCNT and BMI1 (a cached test,
+/// cheap to repeat).
 pub fn detect() -> Option<Detected> {
-    is_x86_feature_detected!("avx2").then_some(Detected(()))
+    (is_x86_feature_detected!("avx2")
+        && is_x86_feature_detected!("popcnt")
+        && is_x86_feature_detected!("bmi1"))
+    .then_some(Detected(()))
 }
 
 /// `work` on AVX2 registers ([`LaneWork`]).
 pub fn run<W: LaneWork>(_avx2: Detected, work: W) -> W::Output {
-    // SAFETY: `Detected` exists only where the processor has AVX2
+    // SAFETY: `Detected` exists only where the processor has AVX2, POPCNT and BMI1
     unsafe { run_avx2(work) }
 }
 
-#[target_feature(enable = "avx2")]
+/// With POPCNT and BMI1 beside AVX2, the groups' loops count and take their rows (`RowBits`)
+/// in one instruction each: compiled for AVX2 alone, the count was a software popcount of
+/// about 20 instructions a group (docs/performance.md, "Twenty-eighth session"). Every
+/// processor with AVX2 has both.
+#[target_feature(enable = "avx2,popcnt,bmi1")]
 fn run_avx2<W: LaneWork>(work: W) -> W::Output {
     work.run::<Avx2>()
 }
