@@ -449,8 +449,9 @@ fn linear_normal_block(
 /// bodies are apart and hold no bond carries nothing under every law, so it is cleared as
 /// [`contact`] would clear it, without its kinematics, and left out of the adding; the
 /// Hooke-history law keeps its own path, which clears its shear history whatever the scene's
-/// shear. Where the balls' law is CSB, its intact bonds go through the law [`LANES`] at a
-/// time ([`csb_groups`]), the other rows through [`contact`]: the same bits.
+/// shear. Where the balls' law is CSB, its bonds between balls, yielded or not, go through the
+/// law [`LANES`] at a time ([`csb_groups`]), the other rows through [`contact`]: the same
+/// bits.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
@@ -475,30 +476,31 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     }
     out.clear_rows::<SHEAR, ROTATION>(cleared, separations);
     let carrying = RowBits::first(ends.len()).minus(cleared);
-    // intact bonds between balls through the lanes, the other rows one at a time
+    // bonds between balls through the lanes, the other rows one at a time
     let one_at_a_time = match &models.ball_ball {
         ContactModel::CompressionSofteningBond(p) => {
             let block = CheckedBlock::new(balls_checked, ends, separations, &out);
-            // SAFETY: `block` was checked for this block's `out`, and its balls for `balls`
+            // SAFETY: `block` was checked for this block's `out`, and its balls for `balls`;
+            // the touching rows are ball-ball rows
             let groups = unsafe {
                 csb_groups::CsbGroups::<SHEAR, ROTATION, VISCOUS>::new(
                     p,
                     models.viscous,
                     balls,
                     dt,
-                    carrying,
+                    (carrying, classes.touching),
                     block,
                     stiffness,
                     &mut out,
                 )
             };
-            let intact = groups.rows();
+            let grouped = groups.rows();
             let left = match avx2 {
                 #[cfg(target_arch = "x86_64")]
                 Some(detected) => avx2::run(detected, groups),
                 _ => groups.one_at_a_time(),
             };
-            carrying.minus(intact).union(left)
+            carrying.minus(grouped).union(left)
         }
         _ => carrying,
     };
@@ -2029,29 +2031,44 @@ mod tests {
     /// inside the bonds' shear strength.
     fn csb_scene() -> Scene {
         let mut s = scene();
-        let mut rng = SimRng::seeded(13);
+        let mut rng = SimRng::seeded(14);
         for (e, state) in s.ends.iter().zip(&mut s.state) {
             if e.is_wall() {
                 continue;
             }
             let draw = rng.uniform();
-            let bonded = if e.b == e.a + 1 { 0.75 } else { 0.1 };
+            // neighbours touch or nearly, their bonds mostly hold; the others are mostly pulled
+            // apart
+            let (bonded, yielded) = if e.b == e.a + 1 {
+                (0.5, 0.15)
+            } else {
+                (0.1, 0.1)
+            };
             state.flags = if draw < bonded {
                 flags::BONDED
-            } else if draw < bonded + 0.1 {
+            } else if draw < bonded + yielded {
                 flags::BONDED | flags::YIELDED
+            } else if draw < bonded + yielded + 0.1 {
+                flags::YIELDED
+            } else if draw < bonded + yielded + 0.15 {
+                flags::BROKEN
             } else {
                 0
             };
-            state.reference_overlap = rng.range(-1e-5, 1e-5);
+            // a contact never bonded yields sooner, so that some do in the first step
+            state.reference_overlap = match state.flags {
+                0 => rng.range(-4e-5, 0.0),
+                _ => rng.range(-1e-5, 1e-5),
+            };
             state.plastic_overlap = state.reference_overlap + rng.range(0.0, 2e-6);
             if state.has(flags::YIELDED) {
                 state.yield_force = rng.range(0.05, 0.2);
             }
         }
-        // most shear histories well inside the bonds' strength, a few near it
-        for shear in &mut s.shear {
-            if rng.uniform() < 0.75 {
+        // most shear histories well inside the bonds' strength, a few near it; a yielded
+        // bond's always inside, so that its groups meet the plastic flow rather than a break
+        for (shear, state) in s.shear.iter_mut().zip(&s.state) {
+            if rng.uniform() < 0.75 || state.has(flags::YIELDED) {
                 shear.0 *= 0.3;
             }
         }
@@ -2120,12 +2137,13 @@ mod tests {
         out
     }
 
-    /// The general kernel, its intact CSB bonds on lanes (arrays, and AVX2 registers where the
+    /// The general kernel, its CSB bonds on lanes (arrays, and AVX2 registers where the
     /// processor has them), gives the bits of `contact` on every row, after one step and
     /// after two, with each combination of shear, rotation and dashpots: over bonds that
     /// stay intact, yield, break with a tensile force (in tension, or in shear while pulled)
-    /// and break in shear while pressed; and in the first step over groups whose four bonds
-    /// all stay intact and groups with a lane left to `contact`.
+    /// and break in shear while pressed, and yielded bonds that flow and that do not; and in
+    /// the first step over groups whose four bonds all hold and groups with a lane left to
+    /// `contact`.
     #[test]
     fn csb_groups_give_the_bits_of_contact_one_row_at_a_time() {
         assert_eq!(
@@ -2134,10 +2152,17 @@ mod tests {
             "the blocks below are the kernel's"
         );
         let s = csb_scene();
-        let intact = |state: &ContactState| {
-            state.flags & (flags::BONDED | flags::YIELDED | flags::BROKEN) == flags::BONDED
+        let (balls, walls) = bodies(&s);
+        let touches = |i: usize| separation(&balls, &walls, s.ends[i]).overlap >= 0.0;
+        // the rows the kernel groups: bonds between balls, yielded or not, and unbonded
+        // contacts between balls that touch
+        let grouped =
+            |i: usize| !s.ends[i].is_wall() && (s.state[i].has(flags::BONDED) || touches(i));
+        // a grouped row that held in the step: bonded as it was, yielded only if it was
+        let held = |i: usize, after: &ContactState| {
+            let kept = |flag: u8| after.has(flag) == s.state[i].has(flag);
+            kept(flags::BONDED) && kept(flags::YIELDED)
         };
-        let was_intact = |i: usize| !s.ends[i].is_wall() && intact(&s.state[i]);
         for shear in [false, true] {
             for rotation in [false, true] {
                 for viscous in [false, true] {
@@ -2155,30 +2180,32 @@ mod tests {
                         }
                         one
                     });
-                    // the first step's groups: the intact bonds of each block, four at a time
+                    // the first step's groups: the bonds of each block, four at a time
                     let mut groups = [0; 2];
                     for block in (0..s.ends.len()).collect::<Vec<_>>().chunks(BLOCK) {
                         let rows: Vec<usize> =
-                            block.iter().copied().filter(|&i| was_intact(i)).collect();
+                            block.iter().copied().filter(|&i| grouped(i)).collect();
                         for group in rows.chunks_exact(LANES) {
-                            groups[group.iter().all(|&i| intact(&first.0[i])) as usize] += 1;
+                            groups[group.iter().all(|&i| held(i, &first.0[i])) as usize] += 1;
                         }
                     }
                     assert!(
                         groups.iter().all(|&g| g >= 2),
-                        "{case}: groups with a lane left, groups all intact {groups:?}"
+                        "{case}: groups with a lane left, groups all held {groups:?}"
                     );
-                    // what the scene's intact bonds did over the two steps
-                    let mut seen = [0; 4];
-                    for (i, state) in both.0.iter().enumerate().filter(|&(i, _)| was_intact(i)) {
-                        let k = if state.has(flags::YIELDED) {
-                            1
-                        } else if !state.has(flags::BROKEN) {
-                            0
-                        } else if both.1[i].normal_force > 0.0 {
-                            3
+                    // what the scene's bonds did over the two steps
+                    let mut seen = [0; 6];
+                    let bonds = |&(i, _): &(usize, _)| grouped(i) && s.state[i].has(flags::BONDED);
+                    for (i, state) in both.0.iter().enumerate().filter(bonds) {
+                        let before = &s.state[i];
+                        let k = if state.has(flags::BROKEN) {
+                            if both.1[i].normal_force > 0.0 { 3 } else { 2 }
+                        } else if !before.has(flags::YIELDED) {
+                            state.has(flags::YIELDED) as usize
+                        } else if state.plastic_overlap != before.plastic_overlap {
+                            4
                         } else {
-                            2
+                            5
                         };
                         seen[k] += 1;
                     }
@@ -2186,6 +2213,32 @@ mod tests {
                     assert!(
                         seen[0] > 20 && seen[1] >= 2 && seen[2] >= 2 && pressed,
                         "{case}: intact, yielded, broken pulled, broken pressed {seen:?}"
+                    );
+                    assert!(
+                        seen[4] >= 2 && seen[5] >= 2,
+                        "{case}: yielded bonds that flowed, that did not {seen:?}"
+                    );
+                    // and the unbonded contacts that touched in the first step
+                    let mut seen = [0; 5];
+                    let unbonded =
+                        |&(i, _): &(usize, _)| grouped(i) && !s.state[i].has(flags::BONDED);
+                    for (i, state) in first.0.iter().enumerate().filter(unbonded) {
+                        let before = &s.state[i];
+                        let k = if !before.has(flags::YIELDED) && state.has(flags::YIELDED) {
+                            2
+                        } else if state.plastic_overlap != before.plastic_overlap {
+                            3
+                        } else if first.1[i].normal_force == 0.0 {
+                            4
+                        } else {
+                            state.has(flags::SLIDING) as usize
+                        };
+                        seen[k] += 1;
+                    }
+                    let slid = if shear { seen[1] >= 2 } else { seen[1] == 0 };
+                    assert!(
+                        seen[0] >= 2 && slid && seen[2] >= 1 && seen[3] >= 2 && seen[4] >= 1,
+                        "{case}: unbonded that held, slid, yielded, flowed, pulled {seen:?}"
                     );
                 }
             }

@@ -1,25 +1,28 @@
 //! Intact compression-softening bonds through the law [`LANES`] at a time.
 //!
 //! In the paper's sample most listed rows are bonds between two balls that neither yield nor
-//! break in a step. For such a row [`contact`](super::contact) takes one path
-//! through the law: the elastic normal force, the shear force turned onto the new tangent
-//! plane and incremented, the dashpots. That path runs here on lanes, operation for operation,
-//! so each row gets its bits. A lane whose bond would yield or break this step, or whose
-//! force is not finite, is left untouched and handed back, and `contact` runs it from the
-//! same inputs.
+//! break in a step, and most others are unbonded contacts between balls that press. For such a
+//! row [`contact`](super::contact) takes one path through the law: the elastic normal force
+//! (or, once yielded, the elastic force capped at the residual force, with the plastic flow),
+//! no tension without a bond, the shear force turned onto the new tangent plane and
+//! incremented (capped by friction without a bond), the dashpots. Those paths run here on
+//! lanes, operation for operation, so each row gets its bits: one for bonds and one for
+//! unbonded contacts (`BONDED`). A lane that would yield or break this step, or whose force is
+//! not finite, is left untouched and handed back, and `contact` runs it from the same inputs.
 
 use super::super::model::{CsbParams, ViscousDamping};
 use super::super::row_bits::RowBits;
 use super::super::stiffness::PairSize;
 use super::{BallColumns, BlockOutputs, CheckedBlock, rows_of};
-use crate::components::{ContactReading, ContactStiffness, flags};
+use crate::components::{ContactReading, ContactState, ContactStiffness, flags};
 use crate::systems::lanes::{F64s, LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
 use glam::DVec3;
 
-/// A block's intact bonds, bonded and not yielded, between two balls, through the law
-/// [`LANES`] at a time, as [`LaneWork`], so that they run on AVX2 registers inside one call a
-/// block. Gives back the rows left to [`contact`](super::contact): the last few, fewer than
-/// a group, and those whose bond yields or breaks this step or whose force is not finite.
+/// A block's bonds between two balls, yielded or not, and its unbonded contacts between balls
+/// that touch, through the law [`LANES`] at a time, as [`LaneWork`], so that they run on AVX2
+/// registers inside one call a block. Gives back the rows left to
+/// [`contact`](super::contact): the last few of each kind, fewer than a group, and those that
+/// yield or break this step or whose force is not finite.
 /// Made only by [`CsbGroups::new`], which checks what the groups then read unchecked.
 pub(super) struct CsbGroups<
     'a,
@@ -33,7 +36,8 @@ pub(super) struct CsbGroups<
     viscous: Option<ViscousDamping>,
     balls: &'a BallColumns<'b>,
     dt: f64,
-    rows: RowBits,
+    bonded: RowBits,
+    unbonded: RowBits,
     block: CheckedBlock<'a>,
     stiffness: &'a [ContactStiffness],
     out: &'a mut BlockOutputs<'o>,
@@ -42,14 +46,16 @@ pub(super) struct CsbGroups<
 impl<'a, 'b, 'o, const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
     CsbGroups<'a, 'b, 'o, SHEAR, ROTATION, VISCOUS>
 {
-    /// The groups of the intact bonds among a block's rows `rows`: only they can go through
-    /// the lanes, any other state takes a branch of the law.
+    /// The groups of the bonds between balls among a block's rows `rows`, and of the
+    /// unbonded contacts among its rows `touching` (ball-ball rows that touch,
+    /// [`RowClasses::touching`](super::RowClasses)), which lie among `rows`.
     ///
     /// # Safety
     /// `block` was made for this block's `out` ([`CheckedBlock::new`]), from a
     /// [`BallsInColumns`](super::BallsInColumns) checked against `balls`. The types carry
-    /// these checks; they do not tie them to the columns passed beside them. That the rows
-    /// and the stiffnesses are the block's is checked here, once a block.
+    /// these checks; they do not tie them to the columns passed beside them. Every row of
+    /// `touching` is a ball-ball row. That the rows and the stiffnesses are the block's is
+    /// checked here, once a block.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn new(
@@ -57,29 +63,33 @@ impl<'a, 'b, 'o, const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
         viscous: Option<ViscousDamping>,
         balls: &'a BallColumns<'b>,
         dt: f64,
-        rows: RowBits,
+        (rows, touching): (RowBits, RowBits),
         block: CheckedBlock<'a>,
         stiffness: &'a [ContactStiffness],
         out: &'a mut BlockOutputs<'o>,
     ) -> Self {
         let ends = block.ends;
         assert!(
-            rows.below(ends.len()) && stiffness.len() == ends.len(),
+            rows.below(ends.len()) && touching.below(ends.len()) && stiffness.len() == ends.len(),
             "the rows are the block's"
         );
-        let mut intact = RowBits::default();
+        let mut bonded = RowBits::default();
         for i in rows {
-            let f = out.state[i].flags & (flags::BONDED | flags::YIELDED);
-            if f == flags::BONDED && !ends[i].is_wall() {
-                intact = intact.with(i);
+            if out.state[i].has(flags::BONDED) && !ends[i].is_wall() {
+                bonded = bonded.with(i);
             }
         }
+        // the touching rows lie among `rows` and are ball-ball rows, so those bonded are in
+        // `bonded`: no second pass over the flags
+        debug_assert!(touching.minus(rows).is_empty(), "the touching rows carry");
+        let unbonded = touching.minus(bonded);
         Self {
             p,
             viscous,
             balls,
             dt,
-            rows: intact,
+            bonded,
+            unbonded,
             block,
             stiffness,
             out,
@@ -87,7 +97,7 @@ impl<'a, 'b, 'o, const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
     }
     /// The rows that go through the lanes.
     pub(super) fn rows(&self) -> RowBits {
-        self.rows
+        self.bonded.union(self.unbonded)
     }
 }
 
@@ -97,15 +107,19 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool> LaneWork
     type Output = RowBits;
     #[inline(always)]
     fn run<L: Lanes>(mut self) -> RowBits {
-        let mut rows = self.rows;
+        let (mut bonded, mut unbonded) = (self.bonded, self.unbonded);
         let mut left = RowBits::default();
-        while rows.count() >= LANES {
-            let group: [usize; LANES] = std::array::from_fn(|_| rows.take_lowest());
-            // SAFETY: the rows come out of `rows` in increasing order, and `rows` holds only
-            // rows `new` made (`CsbGroups::rows`)
-            left = left.union(unsafe { self.group::<L>(group) });
+        // SAFETY (each group): the rows come out of `bonded` or `unbonded` in increasing
+        // order, and those hold only rows `new` picked
+        while bonded.count() >= LANES {
+            let group: [usize; LANES] = std::array::from_fn(|_| bonded.take_lowest());
+            left = left.union(unsafe { self.group::<L, true>(group) });
         }
-        left.union(rows)
+        while unbonded.count() >= LANES {
+            let group: [usize; LANES] = std::array::from_fn(|_| unbonded.take_lowest());
+            left = left.union(unsafe { self.group::<L, false>(group) });
+        }
+        left.union(bonded).union(unbonded)
     }
     /// On arrays ([`F64s`], packed by the compiler): the same bits.
     #[inline(always)]
@@ -117,14 +131,16 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool> LaneWork
 impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
     CsbGroups<'_, '_, '_, SHEAR, ROTATION, VISCOUS>
 {
-    /// One group of intact bonds: `contact`'s path for a bond that stays intact, on the
-    /// lanes `L`. Stores the rows whose bond stays intact and returns the others, untouched.
+    /// One group of bonds (`BONDED`) or of unbonded contacts that touch: `contact`'s path for
+    /// a row that neither yields nor breaks now, yielded or not, on the lanes `L`. Stores
+    /// those rows and returns the others, untouched.
     ///
     /// # Safety
-    /// `rows` increase strictly and are rows of [`CsbGroups::rows`]: ball-ball rows below
-    /// the block's length, which every column of the block has ([`CsbGroups::new`]).
+    /// `rows` increase strictly and are rows `new` picked, bonded ones if `BONDED` and
+    /// unbonded ones otherwise: ball-ball rows below the block's length, which every column
+    /// of the block has ([`CsbGroups::new`]).
     #[inline(always)]
-    unsafe fn group<L: Lanes>(&mut self, rows: [usize; LANES]) -> RowBits {
+    unsafe fn group<L: Lanes, const BONDED: bool>(&mut self, rows: [usize; LANES]) -> RowBits {
         let Self {
             p,
             viscous,
@@ -165,20 +181,54 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             relative_velocity =
                 relative_velocity - (wb.cross(n).scaled(arm_b) + wa.cross(n).scaled(arm_a));
         }
-        // compression_softening_bond::normal_force of a bond that neither yields nor breaks
+        // compression_softening_bond::normal_force of a contact that neither yields nor
+        // breaks now: elastic before yield; after it, capped at the residual force with the
+        // flow
         let stiffness = each(rows, |i| unsafe { *stiffness.get_unchecked(i) });
         let state = each(rows, |i| unsafe { out.state.get_unchecked(i) });
         let kn = L::from_fn(|l| stiffness[l].kn);
         let plastic = L::from_fn(|l| state[l].plastic_overlap);
         let reference = L::from_fn(|l| state[l].reference_overlap);
+        let zero = L::splat(0.0);
         let strength: [(f64, f64); LANES] =
             std::array::from_fn(|l| p.strength.forces(PairSize::balls(ra_one[l], rb_one[l])));
         let trial = kn * (overlap - plastic);
         let yield_overlap = reference + L::splat(p.yield_strain) * (ra + rb);
-        let tensile = L::from_fn(|l| strength[l].0);
         // false for NaN, as the force's finite check below: `contact` meets those itself
-        let mut intact = yield_overlap.gt(overlap).and(trial.ge(-tensile));
-        let normal_force = trial;
+        let unyielding = yield_overlap.gt(overlap);
+        // a group none of whose contacts has yielded (most of them, in the paper's test)
+        // skips the residual force, its flow and its division: without this branch
+        // `uniaxial_small`'s contact forces ran 1.3% more instructions (docs/performance.md,
+        // "Twenty-eighth session")
+        let (normal_force, flow, plastic, holds) = if state.iter().any(|s| s.has(flags::YIELDED)) {
+            let yielded =
+                L::from_fn(|l| f64::from(u8::from(state[l].has(flags::YIELDED)))).gt(zero);
+            let residual = L::splat(p.rsc) * L::from_fn(|l| state[l].yield_force);
+            let flow = yielded.and(trial.gt(residual));
+            // the plastic overlap a flowing lane takes; the others keep theirs, bit for bit
+            let plastic = flow.select(overlap - residual / kn, plastic);
+            (
+                flow.select(residual, trial),
+                flow,
+                plastic,
+                yielded.or(unyielding),
+            )
+        } else {
+            (trial, zero.gt(zero), plastic, unyielding)
+        };
+        // linear_contact_bond::tension
+        let (normal_force, holds) = if BONDED {
+            let tensile = L::from_fn(|l| strength[l].0);
+            (normal_force, holds.and(normal_force.ge(-tensile)))
+        } else {
+            // no tension without a bond: `f64::max(Fn, 0.0)`, exactly, where `Fn` is neither
+            // zero (whose sign `max` may not keep) nor NaN
+            let pressed = normal_force.gt(zero);
+            let sure = pressed.or(zero.gt(normal_force));
+            (pressed.select(normal_force, zero), holds.and(sure))
+        };
+        let mut intact = holds;
+        let mut sliding = zero.gt(zero);
         let mut total = zero3;
         let mut spring = zero3;
         if SHEAR || VISCOUS {
@@ -186,9 +236,9 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             let vt = relative_velocity - n.scaled(vn);
             let ks = L::from_fn(|l| stiffness[l].ks);
             if SHEAR {
-                // shear::update of a bond that holds: rotate_onto_plane, then the increment
+                // shear::update of a contact that holds: rotate_onto_plane, then the
+                // increment, then the bond's strength check or, without a bond, the cap
                 let fs = L::gather3(each(rows, |i| unsafe { &out.shear.get_unchecked(i).0 }));
-                let zero = L::splat(0.0);
                 let before = fs.length_squared();
                 let projected = fs - n.scaled(fs.dot(n));
                 let after = projected.length_squared();
@@ -196,9 +246,18 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
                     .gt(zero)
                     .select3(projected.scaled((before / after).sqrt()), zero3);
                 let rotated = before.ne(zero).select3(turned, fs);
-                let f = rotated - vt.scaled(L::splat(dt)).scaled(ks);
-                let shear_strength = L::from_fn(|l| strength[l].1);
-                intact = intact.and((shear_strength * shear_strength).ge(f.length_squared()));
+                let mut f = rotated - vt.scaled(L::splat(dt)).scaled(ks);
+                if BONDED {
+                    let shear_strength = L::from_fn(|l| strength[l].1);
+                    intact = intact.and((shear_strength * shear_strength).ge(f.length_squared()));
+                } else {
+                    // the Coulomb cap (`normal_force` is not negative here, so its `max(0.0)`
+                    // in `shear::update` leaves it as it is)
+                    let limit = L::splat(p.friction) * normal_force;
+                    let mag2 = f.length_squared();
+                    sliding = mag2.gt(limit * limit);
+                    f = sliding.select3(f.scaled(limit / mag2.sqrt()), f);
+                }
                 spring = f;
                 total = total + f;
             }
@@ -233,6 +292,18 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
                     overlap: overlap.to_array()[l],
                 };
             }
+            if (SHEAR && !BONDED) || flow.any() {
+                for (l, &i) in rows.iter().enumerate() {
+                    // SAFETY: as above
+                    let state = unsafe { out.state.get_unchecked_mut(i) };
+                    if flow.get(l) {
+                        state.plastic_overlap = plastic.to_array()[l];
+                    }
+                    if SHEAR && !BONDED {
+                        slide(state, sliding.get(l));
+                    }
+                }
+            }
             // SAFETY (each `rows_of`): the rows increase inside the block (the contract)
             if SHEAR {
                 L::scatter3(spring, unsafe { rows_of(out.shear, rows, |r| &mut r.0) });
@@ -264,6 +335,13 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
                     normal_force: normal_force.to_array()[l],
                     overlap: overlap.to_array()[l],
                 };
+                let state = out.state.get_unchecked_mut(i);
+                if flow.get(l) {
+                    state.plastic_overlap = plastic.to_array()[l];
+                }
+                if SHEAR && !BONDED {
+                    slide(state, sliding.get(l));
+                }
                 if SHEAR {
                     out.shear.get_unchecked_mut(i).0 = spring[l];
                 }
@@ -276,6 +354,17 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             }
         }
         left
+    }
+}
+
+/// `shear::update`'s flag of a contact without a bond: whether its shear force sits on the
+/// Coulomb limit.
+#[inline(always)]
+fn slide(state: &mut ContactState, sliding: bool) {
+    if sliding {
+        state.flags |= flags::SLIDING;
+    } else {
+        state.flags &= !flags::SLIDING;
     }
 }
 
