@@ -449,9 +449,9 @@ fn linear_normal_block(
 /// bodies are apart and hold no bond carries nothing under every law, so it is cleared as
 /// [`contact`] would clear it, without its kinematics, and left out of the adding; the
 /// Hooke-history law keeps its own path, which clears its shear history whatever the scene's
-/// shear. Where the balls' law is CSB, its bonds between balls, yielded or not, go through the
-/// law [`LANES`] at a time ([`csb_groups`]), the other rows through [`contact`]: the same
-/// bits.
+/// shear. Where the balls' law is CSB, its bonds between balls, yielded or not, and its
+/// unbonded contacts between balls that touch go through the law [`LANES`] at a time
+/// ([`csb_groups`]), the other rows through [`contact`]: the same bits.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
@@ -476,7 +476,8 @@ fn general_block<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>(
     }
     out.clear_rows::<SHEAR, ROTATION>(cleared, separations);
     let carrying = RowBits::first(ends.len()).minus(cleared);
-    // bonds between balls through the lanes, the other rows one at a time
+    // bonds and unbonded touching contacts between balls through the lanes, the other rows
+    // one at a time
     let one_at_a_time = match &models.ball_ball {
         ContactModel::CompressionSofteningBond(p) => {
             let block = CheckedBlock::new(balls_checked, ends, separations, &out);
@@ -1573,8 +1574,12 @@ mod tests {
     }
 
     fn scene() -> Scene {
+        scene_of(64)
+    }
+
+    /// [`scene`] with `n` balls in its row.
+    fn scene_of(n: usize) -> Scene {
         let mut rng = SimRng::seeded(7);
-        let n = 64;
         let v3 = |rng: &mut SimRng, s: f64| {
             DVec3::new(rng.range(-s, s), rng.range(-s, s), rng.range(-s, s))
         };
@@ -2024,14 +2029,16 @@ mod tests {
         assert!(!unordered.runs_cover(n, rows), "a table in another order");
     }
 
-    /// The scene with CSB states on its ball-ball rows: most neighbours' rows bonded, with
-    /// reference and plastic overlaps that let some yield this step, some bonded and
-    /// yielded, some not bonded; a tenth of the next neighbours' rows bonded (they are far
-    /// apart, and break in tension); the walls' rows unbonded; most shear histories well
-    /// inside the bonds' shear strength.
+    /// [`scene_of`] 256 balls with CSB states on its ball-ball rows. Of the neighbours' rows
+    /// (which touch or nearly) 40% bonded, 15% bonded and yielded, 15% yielded without a bond,
+    /// 5% broken after yield, 5% broken, the rest never bonded, with reference and plastic
+    /// overlaps that let some yield this step and some flow; a tenth of the next neighbours'
+    /// rows bonded and a tenth bonded and yielded (they are far apart, and break in tension);
+    /// a third of the unbonded rows sliding; the walls' rows unbonded; most shear histories
+    /// well inside the bonds' shear strength.
     fn csb_scene() -> Scene {
-        let mut s = scene();
-        let mut rng = SimRng::seeded(14);
+        let mut s = scene_of(256);
+        let mut rng = SimRng::seeded(15);
         for (e, state) in s.ends.iter().zip(&mut s.state) {
             if e.is_wall() {
                 continue;
@@ -2040,7 +2047,7 @@ mod tests {
             // neighbours touch or nearly, their bonds mostly hold; the others are mostly pulled
             // apart
             let (bonded, yielded) = if e.b == e.a + 1 {
-                (0.5, 0.15)
+                (0.4, 0.15)
             } else {
                 (0.1, 0.1)
             };
@@ -2048,15 +2055,20 @@ mod tests {
                 flags::BONDED
             } else if draw < bonded + yielded {
                 flags::BONDED | flags::YIELDED
-            } else if draw < bonded + yielded + 0.1 {
-                flags::YIELDED
             } else if draw < bonded + yielded + 0.15 {
+                flags::YIELDED
+            } else if draw < bonded + yielded + 0.2 {
+                flags::BROKEN | flags::YIELDED
+            } else if draw < bonded + yielded + 0.25 {
                 flags::BROKEN
             } else {
                 0
             };
+            if !state.has(flags::BONDED) && rng.uniform() < 0.3 {
+                state.flags |= flags::SLIDING;
+            }
             // a contact never bonded yields sooner, so that some do in the first step
-            state.reference_overlap = match state.flags {
+            state.reference_overlap = match state.flags & !flags::SLIDING {
                 0 => rng.range(-4e-5, 0.0),
                 _ => rng.range(-1e-5, 1e-5),
             };
@@ -2075,16 +2087,9 @@ mod tests {
         s
     }
 
-    /// Two steps of [`csb_scene`] with the CSB law between balls and a linear one on the
-    /// walls, through the general kernel with its intact bonds on the lanes `Some(avx2)`
-    /// ([`F64s`] for `Some(None)`), or through [`contact`] for every row (`None`).
-    fn csb_steps(
-        s: &Scene,
-        count: usize,
-        (shear, rotation, viscous): (bool, bool, bool),
-        lanes: Option<Avx2>,
-    ) -> Outputs {
-        let csb = CsbParams {
+    /// The CSB law of [`csb_steps`].
+    fn csb_law() -> CsbParams {
+        CsbParams {
             stiffness: StiffnessRule::Direct { kn: 1e4, ks: 7e3 },
             friction: 0.3,
             strength: BondStrength {
@@ -2094,7 +2099,99 @@ mod tests {
             },
             yield_strain: 0.17,
             rsc: 0.3,
-        };
+        }
+    }
+
+    /// The CSB groups store bonds that have not yielded, bonds that have and unbonded
+    /// contacts, on arrays and on AVX2 registers: a too careful group, one that handed every
+    /// row of a kind back to `contact`, would keep the bits that
+    /// `csb_groups_give_the_bits_of_contact_one_row_at_a_time` checks.
+    #[test]
+    fn csb_groups_store_each_kind_of_row() {
+        let s = csb_scene();
+        let (balls, walls) = bodies(&s);
+        let p = csb_law();
+        let viscous = Some(ViscousDamping {
+            normal_ratio: 0.2,
+            shear_ratio: 0.1,
+        });
+        for lanes in [None, avx2_groups()] {
+            // bonds not yielded, yielded bonds, unbonded contacts
+            let mut stored = [0; 3];
+            for start in (0..s.ends.len()).step_by(BLOCK) {
+                let rows = start..(start + BLOCK).min(s.ends.len());
+                let ends = &s.ends[rows.clone()];
+                let n = ends.len();
+                let mut state = s.state[rows.clone()].to_vec();
+                let mut shear = s.shear[rows.clone()].to_vec();
+                let mut reading = vec![ContactReading::default(); n];
+                let mut force = vec![ContactForce::default(); n];
+                let mut moments = vec![ContactMoments::default(); n];
+                let mut out = BlockOutputs {
+                    state: &mut state,
+                    reading: &mut reading,
+                    shear: &mut shear,
+                    force: &mut force,
+                    moments: &mut moments,
+                };
+                let mut buffer = [Separation::default(); BLOCK];
+                let (separations, checked, classes) =
+                    block_separations(&balls, &walls, ends, &mut buffer, lanes);
+                let mut cleared = RowBits::default();
+                for i in classes.apart {
+                    if !s.state[start + i].has(flags::BONDED) {
+                        cleared = cleared.with(i);
+                    }
+                }
+                let carrying = RowBits::first(n).minus(cleared);
+                let block = CheckedBlock::new(checked, ends, separations, &out);
+                // SAFETY: as in `general_block`
+                let groups = unsafe {
+                    csb_groups::CsbGroups::<true, true, true>::new(
+                        &p,
+                        viscous,
+                        &balls,
+                        1e-7,
+                        (carrying, classes.touching),
+                        block,
+                        &s.stiffness[rows.clone()],
+                        &mut out,
+                    )
+                };
+                let grouped = groups.rows();
+                let left = match lanes {
+                    #[cfg(target_arch = "x86_64")]
+                    Some(detected) => avx2::run(detected, groups),
+                    _ => groups.one_at_a_time(),
+                };
+                for i in grouped.minus(left) {
+                    let before = &s.state[start + i];
+                    let k = match (before.has(flags::BONDED), before.has(flags::YIELDED)) {
+                        (true, false) => 0,
+                        (true, true) => 1,
+                        (false, _) => 2,
+                    };
+                    stored[k] += 1;
+                }
+            }
+            assert!(
+                stored.iter().all(|&k| k >= 20),
+                "AVX2 {}: bonds, yielded bonds, unbonded contacts stored {stored:?}",
+                lanes.is_some()
+            );
+        }
+    }
+
+    /// `count` steps of [`csb_scene`] with the CSB law between balls and a linear one on the
+    /// walls, through the general kernel with its CSB groups on the lanes `Some(avx2)`
+    /// ([`F64s`] for `Some(None)`), or through [`contact`] for every row (`None`).
+    fn csb_steps(
+        s: &Scene,
+        count: usize,
+        (shear, rotation, viscous): (bool, bool, bool),
+        lanes: Option<Avx2>,
+    ) -> Outputs {
+        let csb = csb_law();
         let models = ContactModels {
             ball_ball: ContactModel::CompressionSofteningBond(csb),
             ball_wall: ContactModel::Linear(LinearParams {
@@ -2137,13 +2234,14 @@ mod tests {
         out
     }
 
-    /// The general kernel, its CSB bonds on lanes (arrays, and AVX2 registers where the
+    /// The general kernel, its CSB groups on lanes (arrays, and AVX2 registers where the
     /// processor has them), gives the bits of `contact` on every row, after one step and
-    /// after two, with each combination of shear, rotation and dashpots: over bonds that
-    /// stay intact, yield, break with a tensile force (in tension, or in shear while pulled)
-    /// and break in shear while pressed, and yielded bonds that flow and that do not; and in
-    /// the first step over groups whose four bonds all hold and groups with a lane left to
-    /// `contact`.
+    /// after two, with each combination of shear, rotation and dashpots. The rows of the
+    /// first step's groups (counted as the kernel makes them) cover bonds that stay intact,
+    /// yield, break with a tensile force (in tension, or in shear while pulled) and break in
+    /// shear while pressed, yielded bonds that flow and that do not, and unbonded contacts
+    /// that hold, slide, yield, flow and are pulled to no force; each kind has groups whose
+    /// four rows all hold and groups with a lane left to `contact`.
     #[test]
     fn csb_groups_give_the_bits_of_contact_one_row_at_a_time() {
         assert_eq!(
@@ -2180,22 +2278,31 @@ mod tests {
                         }
                         one
                     });
-                    // the first step's groups: the bonds of each block, four at a time
-                    let mut groups = [0; 2];
+                    // the first step's groups, as the kernel makes them: each block's bonds,
+                    // then its unbonded contacts, four at a time
+                    let mut groups = [[0; 2]; 2];
+                    let mut in_group = vec![false; s.ends.len()];
                     for block in (0..s.ends.len()).collect::<Vec<_>>().chunks(BLOCK) {
-                        let rows: Vec<usize> =
-                            block.iter().copied().filter(|&i| grouped(i)).collect();
-                        for group in rows.chunks_exact(LANES) {
-                            groups[group.iter().all(|&i| held(i, &first.0[i])) as usize] += 1;
+                        for kind in [true, false] {
+                            let rows: Vec<usize> = block
+                                .iter()
+                                .copied()
+                                .filter(|&i| grouped(i) && s.state[i].has(flags::BONDED) == kind)
+                                .collect();
+                            for group in rows.chunks_exact(LANES) {
+                                let all = group.iter().all(|&i| held(i, &first.0[i]));
+                                groups[kind as usize][all as usize] += 1;
+                                group.iter().for_each(|&i| in_group[i] = true);
+                            }
                         }
                     }
                     assert!(
-                        groups.iter().all(|&g| g >= 2),
-                        "{case}: groups with a lane left, groups all held {groups:?}"
+                        groups.iter().flatten().all(|&g| g >= 2),
+                        "{case}: unbonded groups with a lane left, all held; bonded {groups:?}"
                     );
                     // what the scene's bonds did over the two steps
                     let mut seen = [0; 6];
-                    let bonds = |&(i, _): &(usize, _)| grouped(i) && s.state[i].has(flags::BONDED);
+                    let bonds = |&(i, _): &(usize, _)| in_group[i] && s.state[i].has(flags::BONDED);
                     for (i, state) in both.0.iter().enumerate().filter(bonds) {
                         let before = &s.state[i];
                         let k = if state.has(flags::BROKEN) {
@@ -2218,10 +2325,10 @@ mod tests {
                         seen[4] >= 2 && seen[5] >= 2,
                         "{case}: yielded bonds that flowed, that did not {seen:?}"
                     );
-                    // and the unbonded contacts that touched in the first step
+                    // and the first step's groups of unbonded contacts
                     let mut seen = [0; 5];
                     let unbonded =
-                        |&(i, _): &(usize, _)| grouped(i) && !s.state[i].has(flags::BONDED);
+                        |&(i, _): &(usize, _)| in_group[i] && !s.state[i].has(flags::BONDED);
                     for (i, state) in first.0.iter().enumerate().filter(unbonded) {
                         let before = &s.state[i];
                         let k = if !before.has(flags::YIELDED) && state.has(flags::YIELDED) {
@@ -2235,7 +2342,14 @@ mod tests {
                         };
                         seen[k] += 1;
                     }
-                    let slid = if shear { seen[1] >= 2 } else { seen[1] == 0 };
+                    // without shear the flag stays as it was, on every row
+                    let slid = if shear {
+                        seen[1] >= 2
+                    } else {
+                        (0..s.ends.len()).all(|i| {
+                            first.0[i].has(flags::SLIDING) == s.state[i].has(flags::SLIDING)
+                        })
+                    };
                     assert!(
                         seen[0] >= 2 && slid && seen[2] >= 1 && seen[3] >= 2 && seen[4] >= 1,
                         "{case}: unbonded that held, slid, yielded, flowed, pulled {seen:?}"

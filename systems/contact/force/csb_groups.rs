@@ -1,4 +1,4 @@
-//! Intact compression-softening bonds through the law [`LANES`] at a time.
+//! Compression-softening bonds and unbonded CSB contacts through the law [`LANES`] at a time.
 //!
 //! In the paper's sample most listed rows are bonds between two balls that neither yield nor
 //! break in a step, and most others are unbonded contacts between balls that press. For such a
@@ -7,8 +7,9 @@
 //! no tension without a bond, the shear force turned onto the new tangent plane and
 //! incremented (capped by friction without a bond), the dashpots. Those paths run here on
 //! lanes, operation for operation, so each row gets its bits: one for bonds and one for
-//! unbonded contacts (`BONDED`). A lane that would yield or break this step, or whose force is
-//! not finite, is left untouched and handed back, and `contact` runs it from the same inputs.
+//! unbonded contacts (`BONDED`). A lane that would yield or break this step, an unbonded one
+//! whose normal force is zero or NaN, or one whose force is not finite, is left untouched and
+//! handed back, and `contact` runs it from the same inputs.
 
 use super::super::model::{CsbParams, ViscousDamping};
 use super::super::row_bits::RowBits;
@@ -22,7 +23,8 @@ use glam::DVec3;
 /// that touch, through the law [`LANES`] at a time, as [`LaneWork`], so that they run on AVX2
 /// registers inside one call a block. Gives back the rows left to
 /// [`contact`](super::contact): the last few of each kind, fewer than a group, and those that
-/// yield or break this step or whose force is not finite.
+/// yield or break this step, unbonded ones whose normal force is zero or NaN, and any whose
+/// force is not finite.
 /// Made only by [`CsbGroups::new`], which checks what the groups then read unchecked.
 pub(super) struct CsbGroups<
     'a,
@@ -79,10 +81,9 @@ impl<'a, 'b, 'o, const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
                 bonded = bonded.with(i);
             }
         }
-        // the touching rows lie among `rows` and are ball-ball rows, so those bonded are in
-        // `bonded`: no second pass over the flags
-        debug_assert!(touching.minus(rows).is_empty(), "the touching rows carry");
-        let unbonded = touching.minus(bonded);
+        // the touching rows are ball-ball rows, so those among `rows` that are bonded are in
+        // `bonded`: no second pass over the flags (the caller's touching rows all carry)
+        let unbonded = touching.minus(touching.minus(rows)).minus(bonded);
         Self {
             p,
             viscous,
@@ -315,8 +316,8 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             }
             return RowBits::default();
         }
-        // a bond yields or breaks, or a force is not finite: its row is left as it was, for
-        // `contact`
+        // a contact yields or breaks, an unbonded one's normal force is zero or NaN, or a force
+        // is not finite: its row is left as it was, for `contact`
         let (spring, force, on_a, on_b) = (
             vectors(spring),
             vectors(total),
