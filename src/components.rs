@@ -210,6 +210,17 @@ impl ContactState {
     pub fn has(&self, flag: u8) -> bool {
         self.flags & flag != 0
     }
+
+    /// Sets or clears [`flags::SLIDING`]: every law with a Coulomb cap, scalar or on lanes,
+    /// writes it so.
+    #[inline(always)]
+    pub fn set_sliding(&mut self, sliding: bool) {
+        if sliding {
+            self.flags |= flags::SLIDING;
+        } else {
+            self.flags &= !flags::SLIDING;
+        }
+    }
 }
 
 /// What the last force evaluation found, for statistics and outputs (never read by laws).

@@ -1316,11 +1316,7 @@ fn hooke_history_contact<const ROTATION: bool>(
         hooke_history::effective_mass(ma, mb),
         dt,
     );
-    if f.sliding {
-        out.state.flags |= flags::SLIDING;
-    } else {
-        out.state.flags &= !flags::SLIDING;
-    }
+    out.state.set_sliding(f.sliding);
     *out.reading = ContactReading {
         normal_force: f.normal,
         overlap,
@@ -1437,12 +1433,7 @@ unsafe fn hooke_ball_group<L: Lanes, const ROTATION: bool>(
     let force = f.normal * n + f.tangential;
     let (normal, overlap) = (f.normal.to_array(), overlap.to_array());
     for (l, &i) in rows.iter().enumerate() {
-        let state = unsafe { out.state.get_unchecked_mut(i) };
-        if f.sliding.get(l) {
-            state.flags |= flags::SLIDING;
-        } else {
-            state.flags &= !flags::SLIDING;
-        }
+        unsafe { out.state.get_unchecked_mut(i) }.set_sliding(f.sliding.get(l));
         *unsafe { out.reading.get_unchecked_mut(i) } = ContactReading {
             normal_force: normal[l],
             overlap: overlap[l],

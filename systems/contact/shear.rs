@@ -57,13 +57,12 @@ pub fn update(
     }
     let limit = friction * fn_.max(0.0);
     let mag2 = f.length_squared();
-    if mag2 > limit * limit {
+    let sliding = mag2 > limit * limit;
+    if sliding {
         let mag = mag2.sqrt();
         f *= limit / mag;
-        state.flags |= flags::SLIDING;
-    } else {
-        state.flags &= !flags::SLIDING;
     }
+    state.set_sliding(sliding);
     *fs = f;
     broke
 }

@@ -15,7 +15,7 @@ use super::super::model::{CsbParams, ViscousDamping};
 use super::super::row_bits::RowBits;
 use super::super::stiffness::PairSize;
 use super::{BallColumns, BlockOutputs, CheckedBlock, rows_of};
-use crate::components::{ContactReading, ContactState, ContactStiffness, flags};
+use crate::components::{ContactReading, ContactStiffness, flags};
 use crate::systems::lanes::{F64s, LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
 use glam::DVec3;
 
@@ -301,7 +301,7 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
                         state.plastic_overlap = plastic.to_array()[l];
                     }
                     if SHEAR && !BONDED {
-                        slide(state, sliding.get(l));
+                        state.set_sliding(sliding.get(l));
                     }
                 }
             }
@@ -341,7 +341,7 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
                     state.plastic_overlap = plastic.to_array()[l];
                 }
                 if SHEAR && !BONDED {
-                    slide(state, sliding.get(l));
+                    state.set_sliding(sliding.get(l));
                 }
                 if SHEAR {
                     out.shear.get_unchecked_mut(i).0 = spring[l];
@@ -355,17 +355,6 @@ impl<const SHEAR: bool, const ROTATION: bool, const VISCOUS: bool>
             }
         }
         left
-    }
-}
-
-/// `shear::update`'s flag of a contact without a bond: whether its shear force sits on the
-/// Coulomb limit.
-#[inline(always)]
-fn slide(state: &mut ContactState, sliding: bool) {
-    if sliding {
-        state.flags |= flags::SLIDING;
-    } else {
-        state.flags &= !flags::SLIDING;
     }
 }
 
