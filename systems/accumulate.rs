@@ -438,7 +438,7 @@ fn gathered(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::systems::broadphase::{RunCut, build_adjacency_with};
+    use crate::systems::broadphase::{ADDED_ENTRY_COST, RunCut, build_adjacency_with};
 
     /// A small linear congruential generator: tests need varied numbers, not good ones.
     struct Lcg(u64);
@@ -633,8 +633,8 @@ mod tests {
         assert!(zero_sums > 0, "some balls' x sums are zeros alone");
     }
 
-    /// Runs cut for a thread count cover the balls in order, hold about as many rows each,
-    /// and keep the bits.
+    /// Runs cut for a thread count cover the balls in order, cost about the same each (their
+    /// rows, and what they add onto their interior balls), and keep the bits.
     #[test]
     fn balanced_runs_cost_the_same_and_keep_the_bits() {
         let mut rng = Lcg(11);
@@ -655,12 +655,29 @@ mod tests {
                 assert_eq!(w[0].balls_end, w[1].balls_start);
                 assert_eq!(w[0].rows_end, w[1].rows_start);
             }
-            // the heads gather apart from the runs' tasks, so they are no run's cost
-            let cost = |r: &BallRun| f64::from(r.rows_end - r.rows_start);
+            // the heads gather apart from the runs' tasks, so only the interior's entries,
+            // counted here end by end, are a run's adding
+            let added = |r: &BallRun| {
+                let interior = r.interior as usize..r.balls_end as usize;
+                let ends_in = |e: &ContactEnds| {
+                    usize::from(interior.contains(&(e.a as usize)))
+                        + usize::from(!e.is_wall() && interior.contains(&(e.b as usize)))
+                };
+                ends.iter().map(ends_in).sum::<usize>() as f64
+            };
+            let rows = |r: &BallRun| f64::from(r.rows_end - r.rows_start);
+            let cost = |r: &BallRun| rows(r) + ADDED_ENTRY_COST * added(r);
             let costs: Vec<f64> = adj.runs.iter().map(cost).collect();
             let mean = costs.iter().sum::<f64>() / threads as f64;
             for k in &costs {
                 assert!((k - mean).abs() < 0.02 * mean, "{costs:?}");
+            }
+            if threads > 1 {
+                // a later run has heads, so it adds less and takes more rows: more than one
+                // ball's rows (at most 4 here) more, which a cut by rows alone would leave
+                let later = &adj.runs[threads - 1];
+                assert!(later.interior > later.balls_start);
+                assert!(rows(later) > rows(&adj.runs[0]) + 4.0, "{:?}", adj.runs);
             }
             if threads == 1 {
                 assert_eq!(adj.interior_balls(), n, "one run gathers no ball");

@@ -157,6 +157,14 @@ pub struct BallRun {
     pub interior: u32,
 }
 
+/// What `balanced_run_starts` counts for one list entry that a run adds onto its ball, in
+/// rows of the force kernel. Timed per run in the peer scene at 2 threads, the first run of
+/// two took longer than the second by 2.7% on average with 0 (15 runs), 1.0% with 0.2 (2),
+/// -0.9% with 0.25 (3), -0.4% with 0.3 (4) and -2.4% with 0.45 (4); single runs spread by
+/// about 2% (docs/performance.md, "Twenty-ninth session"). The cut changes only the time,
+/// never the sums.
+pub const ADDED_ENTRY_COST: f64 = 0.25;
+
 /// Bisection steps of `balanced_run_starts`: the cost per run to one part in 2^40.
 const BISECTIONS: usize = 40;
 
@@ -1049,7 +1057,7 @@ pub fn build_adjacency_with(
     }
     let rows = RowReach::new(n, ends);
     let starts = match cut {
-        RunCut::Balanced(runs) => balanced_run_starts(&rows, runs),
+        RunCut::Balanced(runs) => balanced_run_starts(&rows, &adjacency.offsets, runs),
         RunCut::Length(length) => (0..n).step_by(length.max(1)).map(|i| i as u32).collect(),
     };
     adjacency.runs = rows.runs(&starts);
@@ -1168,16 +1176,22 @@ impl RowReach {
     }
 }
 
-/// The first balls of `runs` runs of about equal cost: a run costs its own rows, which the
-/// force kernel's task for the run computes and adds onto its interior balls. Its heads,
-/// the balls an earlier run's rows reach, gather their lists afterwards in tasks of their
-/// own, so they are not the run's cost: with them counted as one row an entry, the first of
-/// two runs in the peer scene had 77,177 rows and the second 61,103 (docs/performance.md,
-/// "Tenth session"). The cut is found by bisection on the cost per run.
-fn balanced_run_starts(rows: &RowReach, runs: usize) -> Vec<u32> {
+/// The first balls of `runs` runs of about equal cost. A run's task computes its own rows
+/// and adds them onto its interior balls; its heads, the balls an earlier run's rows reach,
+/// gather their lists afterwards in tasks of their own. So a run costs its rows, plus
+/// [`ADDED_ENTRY_COST`] a row for each entry of its interior balls' lists (every such entry
+/// is one of the run's own rows, since no earlier row reaches the interior). A run with
+/// heads adds less than one without: cut by rows alone, the peer scene's second run of two
+/// took 0-7% less time than the first, 2.7% on average (docs/performance.md, "Twenty-ninth
+/// session"). The cut is found by bisection on the cost per run.
+fn balanced_run_starts(rows: &RowReach, offsets: &[u32], runs: usize) -> Vec<u32> {
     let n = rows.first_row.len() - 1;
     let runs = runs.clamp(1, n.max(1));
-    let cost = |s: usize, e: usize| f64::from(rows.first_row[e] - rows.first_row[s]);
+    let cost = |s: usize, e: usize| {
+        let interior = (rows.reach_below[s] as usize).clamp(s, e);
+        f64::from(rows.first_row[e] - rows.first_row[s])
+            + ADDED_ENTRY_COST * f64::from(offsets[e] - offsets[interior])
+    };
     // runs of at least `per_run` each, from the left, the last taking the rest; every cut
     // below the best one still makes `runs` runs (each ball costs at least nothing)
     let cut = |per_run: f64| -> Vec<u32> {
