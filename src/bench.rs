@@ -18,7 +18,7 @@ use crate::systems::contact::model::{
 };
 use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::packing::box_walls;
-use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
+use crate::systems::step_timing::{RunTiming, StepTiming, StepTimingPlugin};
 
 /// The shipped 33,000-ball packing (x y z r), relative to the crate root.
 pub const PEER_PACKING: &str = "assets/lammps_packing_33k.xyzr";
@@ -349,6 +349,30 @@ pub fn print_in_step(prefix: &str, sets: &[(&'static str, f64)]) {
     }
 }
 
+/// Prints the force kernel's seconds in each run of balls (one a thread) and the slowest
+/// over the fastest, since the step waits for the slowest; nothing with fewer than two runs.
+pub fn print_kernel_runs(prefix: &str, seconds: &[f64]) {
+    let (fastest, slowest) = seconds
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &s| {
+            (lo.min(s), hi.max(s))
+        });
+    if seconds.len() < 2 || fastest <= 0.0 {
+        return;
+    }
+    let each: Vec<String> = seconds.iter().map(|s| format!("{s:.4}")).collect();
+    println!(
+        "{prefix}_kernel_run_s={} (the force kernel's task for each run of balls, one a \
+         thread, over the timed steps)",
+        each.join(",")
+    );
+    println!(
+        "{prefix}_kernel_run_spread={:.3} (slowest run over fastest: the step waits for the \
+         slowest)",
+        slowest / fastest
+    );
+}
+
 /// Prints which registers the force kernel's lanes used: timings from processors with and
 /// without AVX2 are not comparable.
 pub fn print_lanes(prefix: &str) {
@@ -561,6 +585,9 @@ pub struct PeerRun {
     pub history: Vec<PeerSample>,
     /// Each step set inside the timed steps, ns per ball per step ([`StepTiming`]).
     pub in_step: Vec<(&'static str, f64)>,
+    /// Seconds of each run of balls' task in the force kernel over the timed steps
+    /// ([`RunTiming`]; empty without runs).
+    pub kernel_run_seconds: Vec<f64>,
 }
 
 impl PeerRun {
@@ -609,6 +636,7 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
             r0 = rebuilds(sim);
             p0 = displacement_passes(sim);
             sim.world.resource_mut::<StepTiming>().reset();
+            sim.world.resource_mut::<RunTiming>().reset();
         }
         let z = sim
             .world
@@ -646,6 +674,7 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
         .world
         .resource::<StepTiming>()
         .ns_per_ball_step(run.balls);
+    run.kernel_run_seconds = sim.world.resource::<RunTiming>().seconds();
     Ok(run)
 }
 
@@ -754,6 +783,8 @@ pub struct PaperTiming {
     pub core: f64,
     /// Each step set inside the fastest run's steps, ns per ball per step ([`StepTiming`]).
     pub in_step: Vec<(&'static str, f64)>,
+    /// Seconds of each run of balls' task in the force kernel, in the fastest run.
+    pub kernel_run_seconds: Vec<f64>,
     /// The force kernel alone on windows of the table ([`force_on_windows`]): rows, ns per
     /// pair; at one thread only.
     pub force_windows: Vec<(usize, f64)>,
@@ -977,6 +1008,8 @@ struct FastestRun {
     passes: u64,
     /// Each step set inside the fastest run, ns per ball per step.
     in_step: Vec<(&'static str, f64)>,
+    /// Seconds of each run of balls' task in the force kernel, in the fastest run.
+    kernel_run_seconds: Vec<f64>,
 }
 
 impl FastestRun {
@@ -988,6 +1021,7 @@ impl FastestRun {
             self.seconds = Some(run.seconds);
             let balls = sim.ball_count();
             self.in_step = sim.world.resource::<StepTiming>().ns_per_ball_step(balls);
+            self.kernel_run_seconds = sim.world.resource::<RunTiming>().seconds();
         }
         let sum = state_checksum(&mut sim.world);
         match self.checksum {
@@ -1042,6 +1076,7 @@ impl FastestRun {
             systems,
             core,
             in_step: self.in_step.clone(),
+            kernel_run_seconds: self.kernel_run_seconds.clone(),
             force_windows,
         }
     }
@@ -1113,5 +1148,6 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
         );
     }
     print_in_step(prefix, &t.in_step);
+    print_kernel_runs(prefix, &t.kernel_run_seconds);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }

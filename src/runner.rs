@@ -29,7 +29,7 @@ use crate::systems::output::report::Report;
 use crate::systems::output::{atomic, earlier_run, figures};
 use crate::systems::packing::RadiusGrowth;
 use crate::systems::statistics::{Measurements, measure};
-use crate::systems::step_timing::{StepTiming, StepTimingPlugin};
+use crate::systems::step_timing::{RunTiming, StepTiming, StepTimingPlugin};
 use crate::table::single_chunk;
 
 /// Where and how to run.
@@ -821,6 +821,14 @@ fn summary(
             .collect();
         out.insert("step_seconds".into(), Value::Object(sets));
         out.insert("timed_steps".into(), json!(t.steps));
+    }
+    if let Some(runs) = sim
+        .world
+        .get_resource::<RunTiming>()
+        .map(RunTiming::seconds)
+        && !runs.is_empty()
+    {
+        out.insert("kernel_run_seconds".into(), json!(runs));
     }
     out.insert("plugins".into(), json!(sim.plugins()));
     out.insert(

@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use super::broadphase::{BallRun, ContactAdjacency};
 use super::contact::row_bits::RowBits;
+use super::step_timing::RunTiming;
 use crate::components::*;
 use crate::parallel::ROWS_PER_TASK;
 use crate::resources::ModelFeatures;
@@ -108,6 +109,7 @@ pub fn accumulate_forces(
                 runs: &adj.runs,
                 force,
                 torque,
+                timing: None,
             };
             accumulate_runs(adj, outputs, sums, rotation);
         } else {
@@ -199,6 +201,9 @@ pub struct RunSums<'a> {
     pub force: &'a mut [Force],
     /// Ball torques.
     pub torque: &'a mut [Torque],
+    /// Where the force kernel's pass times each run's task, and the index of `runs[0]`
+    /// there (`None`: not timed).
+    pub timing: Option<(&'a RunTiming, usize)>,
 }
 
 impl<'a> RunSums<'a> {
@@ -208,16 +213,19 @@ impl<'a> RunSums<'a> {
         let cut = (high[0].balls_start - low[0].balls_start) as usize;
         let (f_low, f_high) = self.force.split_at_mut(cut);
         let (t_low, t_high) = self.torque.split_at_mut(cut);
+        let timing_high = self.timing.map(|(t, first)| (t, first + low.len()));
         (
             RunSums {
                 runs: low,
                 force: f_low,
                 torque: t_low,
+                timing: self.timing,
             },
             RunSums {
                 runs: high,
                 force: f_high,
                 torque: t_high,
+                timing: timing_high,
             },
         )
     }
@@ -525,6 +533,7 @@ mod tests {
                     runs: &adj.runs,
                     force: &mut f,
                     torque: &mut t,
+                    timing: None,
                 };
                 accumulate_runs(adj, c, sums, rotation);
             }

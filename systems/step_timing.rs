@@ -9,6 +9,7 @@
 //!
 //! [`StepBoundary`]: crate::simulation::StepBoundary
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use bevy_ecs::prelude::*;
@@ -61,12 +62,62 @@ impl StepTiming {
     }
 }
 
-/// Adds the probes and the [`StepTiming`] resource.
+/// Runs of balls whose kernel task [`RunTiming`] times; later runs are not timed (a run is a
+/// worker thread's share of the step).
+pub const TIMED_RUNS: usize = 64;
+
+/// Wall-clock nanoseconds of each run of balls' task in the force kernel (the index is the
+/// run's place in `ContactAdjacency::runs`), since the last [`RunTiming::reset`]. The step
+/// waits for the slowest run, so this shows how evenly the cut shares it between threads
+/// (docs/performance.md, "Twenty-ninth session"). The kernel reads the clock only while
+/// this resource exists.
+#[derive(Resource, Debug)]
+pub struct RunTiming {
+    nanos: [AtomicU64; TIMED_RUNS],
+}
+
+impl Default for RunTiming {
+    fn default() -> Self {
+        Self {
+            nanos: [const { AtomicU64::new(0) }; TIMED_RUNS],
+        }
+    }
+}
+
+impl RunTiming {
+    /// Adds `nanos` to run `run` (beyond [`TIMED_RUNS`]: not kept).
+    pub fn record(&self, run: usize, nanos: u64) {
+        if let Some(n) = self.nanos.get(run) {
+            n.fetch_add(nanos, Ordering::Relaxed);
+        }
+    }
+
+    /// Starts over, for example after warm-up steps.
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Seconds of each run up to the last timed one.
+    pub fn seconds(&self) -> Vec<f64> {
+        let mut s: Vec<f64> = self
+            .nanos
+            .iter()
+            .map(|n| n.load(Ordering::Relaxed) as f64 * 1e-9)
+            .collect();
+        while s.last() == Some(&0.0) {
+            s.pop();
+        }
+        s
+    }
+}
+
+/// Adds the probes and the [`StepTiming`] and [`RunTiming`] resources.
 pub struct StepTimingPlugin;
 
 impl Plugin for StepTimingPlugin {
     fn build(&self, sim: &mut Simulation) {
         sim.world.init_resource::<StepTiming>();
+        sim.world.init_resource::<RunTiming>();
         for boundary in 0..=StepSystems::ORDER.len() {
             sim.add_boundary_systems(boundary, move |mut t: ResMut<StepTiming>| t.lap(boundary));
         }

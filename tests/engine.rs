@@ -13,7 +13,7 @@ use csbdem::systems::broadphase::{
 };
 use csbdem::systems::contact::model::{ContactModel, ContactModels, LinearParams};
 use csbdem::systems::contact::stiffness::StiffnessRule;
-use csbdem::systems::step_timing::{StepTiming, StepTimingPlugin};
+use csbdem::systems::step_timing::{RunTiming, StepTiming, StepTimingPlugin};
 use csbdem::{BallSpec, Plugin, Simulation, StepSystems, WallSpec};
 
 fn linear(stiffness: StiffnessRule, friction: f64) -> ContactModels {
@@ -261,6 +261,14 @@ fn settling_box_with(
         );
         if timed {
             assert_eq!(sim.world.resource::<StepTiming>().steps, 600);
+            // the kernel times each run's task, one a thread, when it adds the rows
+            let run_seconds = sim.world.resource::<RunTiming>().seconds();
+            if kernel_adds {
+                assert_eq!(run_seconds.len(), threads, "{run_seconds:?}");
+                assert!(run_seconds.iter().all(|&s| s > 0.0), "{run_seconds:?}");
+            } else {
+                assert!(run_seconds.is_empty(), "{run_seconds:?}");
+            }
         }
         let mut q = sim.world.query::<(&BallId, &Position, &AngularVelocity)>();
         let mut out: Vec<_> = q
@@ -357,6 +365,7 @@ fn a_custom_statistic_plugin_runs_in_a_scenario_scene() {
 #[test]
 fn step_timing_keeps_the_bits() {
     assert_eq!(settling_box_with(2, true, true), settling_box(2));
+    assert_eq!(settling_box_with(2, true, false), settling_box(2));
 }
 
 /// A plugin that spends 2 ms in the `Loading` set of every step.

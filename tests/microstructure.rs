@@ -278,6 +278,7 @@ fn a_run_writes_the_tables_charts_and_summary() {
     let dir = scratch("run");
     let summary = run_scene(&dir, false);
     assert!(summary.get("step_seconds").is_none(), "timing is opt-in");
+    assert!(summary.get("kernel_run_seconds").is_none());
     for f in [
         "fabric.csv",
         "rose.csv",
@@ -349,6 +350,10 @@ fn a_timed_run_writes_the_seconds_of_each_step_set() {
     assert!(total > 0.0 && total <= summary["wall_seconds"].as_f64().unwrap());
     assert!(sets["contact_forces"].as_f64().unwrap() > 0.0);
     assert_eq!(summary["timed_steps"], summary["steps"]);
+    // one thread: the kernel's pass is one run of balls
+    let runs = summary["kernel_run_seconds"].as_array().unwrap();
+    assert_eq!(runs.len(), 1, "{runs:?}");
+    assert!(runs[0].as_f64().unwrap() > 0.0);
     let written = std::fs::read_to_string(dir.join("summary.json")).unwrap();
     assert!(written.contains("\"step_seconds\""));
 }

@@ -101,6 +101,7 @@ fn summary(dir: &Path) -> serde_json::Value {
     // what `--timing` adds: the steps of one process, timed
     m.remove("step_seconds");
     m.remove("timed_steps");
+    m.remove("kernel_run_seconds");
     if let Some(plugins) = m.get_mut("plugins").and_then(|p| p.as_array_mut()) {
         plugins.retain(|p| p != "step_timing");
     }

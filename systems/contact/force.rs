@@ -7,6 +7,8 @@
 //! When the balls are cut into runs over the table, the kernel also does accumulation's pass
 //! over each run, block by block in row order: the same sums, with the rows still in cache.
 
+use std::time::Instant;
+
 use bevy_ecs::prelude::*;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -24,6 +26,7 @@ use crate::parallel::ROWS_PER_TASK;
 use crate::resources::{ModelFeatures, TimeStep};
 use crate::systems::accumulate::{ForcesScattered, RunSums, add_run_rows, add_run_rows_at};
 use crate::systems::broadphase::{BallRun, ContactAdjacency};
+use crate::systems::step_timing::RunTiming;
 use crate::table::single_chunk;
 
 mod csb_groups;
@@ -166,6 +169,7 @@ pub fn compute_contact_forces(
     mut sums: Query<(&mut Force, &mut Torque), With<Ball>>,
     adjacency: Option<Res<ContactAdjacency>>,
     mut scattered: Option<ResMut<ForcesScattered>>,
+    run_timing: Option<Res<RunTiming>>,
 ) {
     let scene = KernelScene {
         models: &models,
@@ -187,6 +191,7 @@ pub fn compute_contact_forces(
                 runs: &adj.runs,
                 force: force.bypass_change_detection(),
                 torque: torque.bypass_change_detection(),
+                timing: run_timing.as_deref().map(|t| (t, 0)),
             })
         }
         _ => None,
@@ -975,7 +980,15 @@ fn for_runs_adding<const ROTATION: bool>(
 ) {
     match sums.runs {
         [] => {}
-        [run] => run_adding::<ROTATION>(columns, run, sums.force, sums.torque, block),
+        [run] => match sums.timing {
+            None => run_adding::<ROTATION>(columns, run, sums.force, sums.torque, block),
+            Some((timing, index)) => {
+                let start = Instant::now();
+                run_adding::<ROTATION>(columns, run, sums.force, sums.torque, block);
+                let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+                timing.record(index, nanos);
+            }
+        },
         _ => {
             let (low, high) = sums.halves();
             let rows = (high.runs[0].rows_start - low.runs[0].rows_start) as usize;
@@ -1755,6 +1768,7 @@ mod tests {
                 runs,
                 force: &mut ball_force,
                 torque: &mut ball_torque,
+                timing: None,
             });
             let columns = ContactColumns {
                 ends: &s.ends,
