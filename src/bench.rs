@@ -18,7 +18,7 @@ use crate::systems::contact::model::{
 };
 use crate::systems::contact::stiffness::StiffnessRule;
 use crate::systems::packing::box_walls;
-use crate::systems::step_timing::{RunTiming, StepTiming, StepTimingPlugin};
+use crate::systems::step_timing::{RunSeconds, RunTiming, StepTiming, StepTimingPlugin};
 
 /// The shipped 33,000-ball packing (x y z r), relative to the crate root.
 pub const PEER_PACKING: &str = "assets/lammps_packing_33k.xyzr";
@@ -349,28 +349,41 @@ pub fn print_in_step(prefix: &str, sets: &[(&'static str, f64)]) {
     }
 }
 
-/// Prints the force kernel's seconds in each run of balls (one a thread) and the slowest
-/// over the fastest, since the step waits for the slowest; nothing with fewer than two runs.
-pub fn print_kernel_runs(prefix: &str, seconds: &[f64]) {
-    let (fastest, slowest) = seconds
+/// Prints the force kernel's seconds in each run of balls (one a thread; nothing without
+/// runs) and, with two or more, the slowest over the fastest and each run's wait for the
+/// last of its step: the step waits for the slowest run of each step.
+pub fn print_kernel_runs(prefix: &str, runs: &RunSeconds) {
+    if runs.busy.is_empty() {
+        return;
+    }
+    let list = |s: &[f64]| {
+        s.iter()
+            .map(|s| format!("{s:.4}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    println!(
+        "{prefix}_kernel_run_s={} (the force kernel's task for each run of balls, one a \
+         thread, over the timed steps)",
+        list(&runs.busy)
+    );
+    let (fastest, slowest) = runs
+        .busy
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(lo, hi), &s| {
             (lo.min(s), hi.max(s))
         });
-    if seconds.len() < 2 || fastest <= 0.0 {
-        return;
+    if runs.busy.len() > 1 && fastest > 0.0 {
+        println!(
+            "{prefix}_kernel_run_spread={:.3} (slowest run over fastest)",
+            slowest / fastest
+        );
+        println!(
+            "{prefix}_kernel_run_wait_s={} (each run's thread waiting for the last run of its \
+             step)",
+            list(&runs.waited)
+        );
     }
-    let each: Vec<String> = seconds.iter().map(|s| format!("{s:.4}")).collect();
-    println!(
-        "{prefix}_kernel_run_s={} (the force kernel's task for each run of balls, one a \
-         thread, over the timed steps)",
-        each.join(",")
-    );
-    println!(
-        "{prefix}_kernel_run_spread={:.3} (slowest run over fastest: the step waits for the \
-         slowest)",
-        slowest / fastest
-    );
 }
 
 /// Prints which registers the force kernel's lanes used: timings from processors with and
@@ -585,9 +598,8 @@ pub struct PeerRun {
     pub history: Vec<PeerSample>,
     /// Each step set inside the timed steps, ns per ball per step ([`StepTiming`]).
     pub in_step: Vec<(&'static str, f64)>,
-    /// Seconds of each run of balls' task in the force kernel over the timed steps
-    /// ([`RunTiming`]; empty without runs).
-    pub kernel_run_seconds: Vec<f64>,
+    /// Each run of balls' seconds in the force kernel over the timed steps ([`RunTiming`]).
+    pub kernel_runs: RunSeconds,
 }
 
 impl PeerRun {
@@ -674,7 +686,7 @@ pub fn run_peer(sim: &mut Simulation, warmup: u64, steps: u64) -> Result<PeerRun
         .world
         .resource::<StepTiming>()
         .ns_per_ball_step(run.balls);
-    run.kernel_run_seconds = sim.world.resource::<RunTiming>().seconds();
+    run.kernel_runs = sim.world.resource::<RunTiming>().totals();
     Ok(run)
 }
 
@@ -783,8 +795,8 @@ pub struct PaperTiming {
     pub core: f64,
     /// Each step set inside the fastest run's steps, ns per ball per step ([`StepTiming`]).
     pub in_step: Vec<(&'static str, f64)>,
-    /// Seconds of each run of balls' task in the force kernel, in the fastest run.
-    pub kernel_run_seconds: Vec<f64>,
+    /// Each run of balls' seconds in the force kernel, in the fastest run.
+    pub kernel_runs: RunSeconds,
     /// The force kernel alone on windows of the table ([`force_on_windows`]): rows, ns per
     /// pair; at one thread only.
     pub force_windows: Vec<(usize, f64)>,
@@ -1008,8 +1020,8 @@ struct FastestRun {
     passes: u64,
     /// Each step set inside the fastest run, ns per ball per step.
     in_step: Vec<(&'static str, f64)>,
-    /// Seconds of each run of balls' task in the force kernel, in the fastest run.
-    kernel_run_seconds: Vec<f64>,
+    /// Each run of balls' seconds in the force kernel, in the fastest run.
+    kernel_runs: RunSeconds,
 }
 
 impl FastestRun {
@@ -1021,7 +1033,7 @@ impl FastestRun {
             self.seconds = Some(run.seconds);
             let balls = sim.ball_count();
             self.in_step = sim.world.resource::<StepTiming>().ns_per_ball_step(balls);
-            self.kernel_run_seconds = sim.world.resource::<RunTiming>().seconds();
+            self.kernel_runs = sim.world.resource::<RunTiming>().totals();
         }
         let sum = state_checksum(&mut sim.world);
         match self.checksum {
@@ -1076,7 +1088,7 @@ impl FastestRun {
             systems,
             core,
             in_step: self.in_step.clone(),
-            kernel_run_seconds: self.kernel_run_seconds.clone(),
+            kernel_runs: self.kernel_runs.clone(),
             force_windows,
         }
     }
@@ -1148,6 +1160,6 @@ pub fn print_paper(prefix: &str, t: &PaperTiming) {
         );
     }
     print_in_step(prefix, &t.in_step);
-    print_kernel_runs(prefix, &t.kernel_run_seconds);
+    print_kernel_runs(prefix, &t.kernel_runs);
     println!("{prefix}_checksum={:016x}", t.checksum);
 }

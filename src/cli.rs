@@ -868,7 +868,7 @@ fn bench_peer(
         println!("{p}_listed_pairs={pairs} (at the end)");
         bench::print_systems(&p, &systems, core);
         bench::print_in_step(&p, &run.in_step);
-        bench::print_kernel_runs(&p, &run.kernel_run_seconds);
+        bench::print_kernel_runs(&p, &run.kernel_runs);
         if let Some(bytes) = bench::peak_memory_bytes() {
             println!(
                 "{p}_peak_memory_bytes_per_ball={:.0} (process VmHWM so far)",

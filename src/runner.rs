@@ -822,13 +822,11 @@ fn summary(
         out.insert("step_seconds".into(), Value::Object(sets));
         out.insert("timed_steps".into(), json!(t.steps));
     }
-    if let Some(runs) = sim
-        .world
-        .get_resource::<RunTiming>()
-        .map(RunTiming::seconds)
-        && !runs.is_empty()
+    if let Some(runs) = sim.world.get_resource::<RunTiming>().map(RunTiming::totals)
+        && !runs.busy.is_empty()
     {
-        out.insert("kernel_run_seconds".into(), json!(runs));
+        out.insert("kernel_run_seconds".into(), json!(runs.busy));
+        out.insert("kernel_run_wait_seconds".into(), json!(runs.waited));
     }
     out.insert("plugins".into(), json!(sim.plugins()));
     out.insert(

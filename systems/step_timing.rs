@@ -66,29 +66,61 @@ impl StepTiming {
 /// worker thread's share of the step).
 pub const TIMED_RUNS: usize = 64;
 
-/// Wall-clock nanoseconds of each run of balls' task in the force kernel (the index is the
-/// run's place in `ContactAdjacency::runs`), since the last [`RunTiming::reset`]. The step
-/// waits for the slowest run, so this shows how evenly the cut shares it between threads
-/// (docs/performance.md, "Twenty-ninth session"). The kernel reads the clock only while
-/// this resource exists.
+/// Wall-clock time of each run of balls' task in the force kernel (the index is the run's
+/// place in `ContactAdjacency::runs`), since the last [`RunTiming::reset`], and how long
+/// each run's thread then waited in the step for the last run to end. The sums show how
+/// evenly the cut shares the kernel between threads; the waits also count what varies from
+/// step to step (docs/performance.md, "Twenty-ninth session"). The kernel reads the clock
+/// only while this resource exists.
 #[derive(Resource, Debug)]
 pub struct RunTiming {
+    /// What the ends are counted from.
+    epoch: Instant,
+    /// Each run's task time, ns.
     nanos: [AtomicU64; TIMED_RUNS],
+    /// Each run's end in the current step, ns from `epoch`.
+    ends: [AtomicU64; TIMED_RUNS],
+    /// Each run's wait for the last end, ns.
+    waited: [AtomicU64; TIMED_RUNS],
 }
 
 impl Default for RunTiming {
     fn default() -> Self {
         Self {
+            epoch: Instant::now(),
             nanos: [const { AtomicU64::new(0) }; TIMED_RUNS],
+            ends: [const { AtomicU64::new(0) }; TIMED_RUNS],
+            waited: [const { AtomicU64::new(0) }; TIMED_RUNS],
         }
     }
 }
 
+/// Nanoseconds of a duration, saturating.
+fn nanos(d: std::time::Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
 impl RunTiming {
-    /// Adds `nanos` to run `run` (beyond [`TIMED_RUNS`]: not kept).
-    pub fn record(&self, run: usize, nanos: u64) {
-        if let Some(n) = self.nanos.get(run) {
-            n.fetch_add(nanos, Ordering::Relaxed);
+    /// Adds a task of run `run` that began at `start` and ends now (beyond [`TIMED_RUNS`]:
+    /// not kept).
+    pub fn record(&self, run: usize, start: Instant) {
+        let end = Instant::now();
+        if let (Some(n), Some(e)) = (self.nanos.get(run), self.ends.get(run)) {
+            n.fetch_add(nanos(end - start), Ordering::Relaxed);
+            e.store(nanos(end - self.epoch), Ordering::Relaxed);
+        }
+    }
+
+    /// After a step's pass over `runs` runs: adds each run's wait from its end to the last.
+    pub fn close_step(&self, runs: usize) {
+        let runs = runs.min(TIMED_RUNS);
+        let ends: Vec<u64> = self.ends[..runs]
+            .iter()
+            .map(|e| e.swap(0, Ordering::Relaxed))
+            .collect();
+        let last = ends.iter().copied().max().unwrap_or(0);
+        for (w, e) in self.waited.iter().zip(ends) {
+            w.fetch_add(last.saturating_sub(e), Ordering::Relaxed);
         }
     }
 
@@ -97,18 +129,33 @@ impl RunTiming {
         *self = Self::default();
     }
 
-    /// Seconds of each run up to the last timed one.
-    pub fn seconds(&self) -> Vec<f64> {
-        let mut s: Vec<f64> = self
+    /// Each run's seconds, up to the last run timed.
+    pub fn totals(&self) -> RunSeconds {
+        let runs = self
             .nanos
             .iter()
-            .map(|n| n.load(Ordering::Relaxed) as f64 * 1e-9)
-            .collect();
-        while s.last() == Some(&0.0) {
-            s.pop();
+            .rposition(|n| n.load(Ordering::Relaxed) > 0)
+            .map_or(0, |i| i + 1);
+        let seconds = |ns: &[AtomicU64]| -> Vec<f64> {
+            ns[..runs]
+                .iter()
+                .map(|n| n.load(Ordering::Relaxed) as f64 * 1e-9)
+                .collect()
+        };
+        RunSeconds {
+            busy: seconds(&self.nanos),
+            waited: seconds(&self.waited),
         }
-        s
     }
+}
+
+/// [`RunTiming`]'s sums in seconds, one entry a run (empty without runs).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunSeconds {
+    /// Each run's task time.
+    pub busy: Vec<f64>,
+    /// Each run's thread's wait, after its task, for the last run of its step.
+    pub waited: Vec<f64>,
 }
 
 /// Adds the probes and the [`StepTiming`] and [`RunTiming`] resources.

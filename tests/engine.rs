@@ -262,12 +262,17 @@ fn settling_box_with(
         if timed {
             assert_eq!(sim.world.resource::<StepTiming>().steps, 600);
             // the kernel times each run's task, one a thread, when it adds the rows
-            let run_seconds = sim.world.resource::<RunTiming>().seconds();
+            let runs = sim.world.resource::<RunTiming>().totals();
             if kernel_adds {
-                assert_eq!(run_seconds.len(), threads, "{run_seconds:?}");
-                assert!(run_seconds.iter().all(|&s| s > 0.0), "{run_seconds:?}");
+                assert_eq!(runs.busy.len(), threads, "{runs:?}");
+                assert!(runs.busy.iter().all(|&s| s > 0.0), "{runs:?}");
+                // in each step one run ends last and waits for none
+                assert_eq!(runs.waited.len(), threads, "{runs:?}");
+                let waited: f64 = runs.waited.iter().sum();
+                let busy: f64 = runs.busy.iter().sum();
+                assert!(waited < busy, "{runs:?}");
             } else {
-                assert!(run_seconds.is_empty(), "{run_seconds:?}");
+                assert!(runs.busy.is_empty() && runs.waited.is_empty(), "{runs:?}");
             }
         }
         let mut q = sim.world.query::<(&BallId, &Position, &AngularVelocity)>();

@@ -279,6 +279,7 @@ fn a_run_writes_the_tables_charts_and_summary() {
     let summary = run_scene(&dir, false);
     assert!(summary.get("step_seconds").is_none(), "timing is opt-in");
     assert!(summary.get("kernel_run_seconds").is_none());
+    assert!(summary.get("kernel_run_wait_seconds").is_none());
     for f in [
         "fabric.csv",
         "rose.csv",
@@ -354,6 +355,8 @@ fn a_timed_run_writes_the_seconds_of_each_step_set() {
     let runs = summary["kernel_run_seconds"].as_array().unwrap();
     assert_eq!(runs.len(), 1, "{runs:?}");
     assert!(runs[0].as_f64().unwrap() > 0.0);
+    // alone in its step, the run waits for none
+    assert_eq!(summary["kernel_run_wait_seconds"], serde_json::json!([0.0]));
     let written = std::fs::read_to_string(dir.join("summary.json")).unwrap();
     assert!(written.contains("\"step_seconds\""));
 }

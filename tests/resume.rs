@@ -102,6 +102,7 @@ fn summary(dir: &Path) -> serde_json::Value {
     m.remove("step_seconds");
     m.remove("timed_steps");
     m.remove("kernel_run_seconds");
+    m.remove("kernel_run_wait_seconds");
     if let Some(plugins) = m.get_mut("plugins").and_then(|p| p.as_array_mut()) {
         plugins.retain(|p| p != "step_timing");
     }

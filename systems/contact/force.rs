@@ -197,6 +197,11 @@ pub fn compute_contact_forces(
         _ => None,
     };
     let adding = run_sums.is_some();
+    let timed_runs = run_sums
+        .as_ref()
+        .and(run_timing.as_deref())
+        .zip(adjacency.as_deref())
+        .map(|(t, adj)| (t, adj.runs.len()));
     let ran = kernel_on(
         &balls,
         &walls,
@@ -208,6 +213,9 @@ pub fn compute_contact_forces(
     );
     if let Some(flag) = scattered.as_deref_mut() {
         flag.0 = adding && ran;
+    }
+    if let Some((timing, runs)) = timed_runs {
+        timing.close_step(runs);
     }
 }
 
@@ -985,8 +993,7 @@ fn for_runs_adding<const ROTATION: bool>(
             Some((timing, index)) => {
                 let start = Instant::now();
                 run_adding::<ROTATION>(columns, run, sums.force, sums.torque, block);
-                let nanos = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
-                timing.record(index, nanos);
+                timing.record(index, start);
             }
         },
         _ => {
