@@ -197,11 +197,10 @@ pub fn compute_contact_forces(
         _ => None,
     };
     let adding = run_sums.is_some();
+    // the runs' clock and how many runs it waits on, from the sums that carry it
     let timed_runs = run_sums
         .as_ref()
-        .and(run_timing.as_deref())
-        .zip(adjacency.as_deref())
-        .map(|(t, adj)| (t, adj.runs.len()));
+        .and_then(|s| s.timing.map(|(t, _)| (t, s.runs.len())));
     let ran = kernel_on(
         &balls,
         &walls,
