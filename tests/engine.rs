@@ -373,13 +373,14 @@ fn step_timing_keeps_the_bits() {
     assert_eq!(settling_box_with(2, true, false), settling_box(2));
 }
 
-/// A plugin that spends 2 ms in the `Loading` set of every step.
+/// A plugin that spends 20 ms in the `Loading` set of every step: long beside any pause of a
+/// busy machine, so that the other sets' time stays below it.
 struct SlowLoadingPlugin;
 
 impl Plugin for SlowLoadingPlugin {
     fn build(&self, sim: &mut Simulation) {
         sim.add_systems(StepSystems::Loading, || {
-            std::thread::sleep(std::time::Duration::from_millis(2))
+            std::thread::sleep(std::time::Duration::from_millis(20))
         });
     }
     fn name(&self) -> &'static str {
@@ -404,8 +405,8 @@ fn step_timing_charges_each_set_its_own_time() {
         .unwrap();
     let others: f64 = (t.seconds.iter().sum::<f64>()) - t.seconds[loading];
     assert!(
-        t.seconds[loading] >= 0.010,
-        "5 sleeps of 2 ms: {:?}",
+        t.seconds[loading] >= 0.100,
+        "5 sleeps of 20 ms: {:?}",
         t.seconds
     );
     assert!(
