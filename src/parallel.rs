@@ -59,6 +59,129 @@ fn extreme_by_index(
         .reduce(|| identity, pick)
 }
 
+/// Columns of the same rows, cut together at a row: what [`map_reduce_parts`] hands out.
+pub trait Rows: Sized + Send {
+    /// Rows in every column (of columns of different lengths, the shortest's, as a zip of
+    /// them would give).
+    fn rows(&self) -> usize;
+    /// Rows `..mid` and `mid..` of every column.
+    fn split_rows(self, mid: usize) -> (Self, Self);
+}
+
+impl<T: Send> Rows for &mut [T] {
+    fn rows(&self) -> usize {
+        self.len()
+    }
+    fn split_rows(self, mid: usize) -> (Self, Self) {
+        self.split_at_mut(mid)
+    }
+}
+
+impl<T: Sync> Rows for &[T] {
+    fn rows(&self) -> usize {
+        self.len()
+    }
+    fn split_rows(self, mid: usize) -> (Self, Self) {
+        self.split_at(mid)
+    }
+}
+
+macro_rules! rows_tuple {
+    ($($name:ident),+) => {
+        impl<$($name: Rows),+> Rows for ($($name,)+) {
+            fn rows(&self) -> usize {
+                #[allow(non_snake_case)]
+                let ($($name,)+) = self;
+                [$($name.rows()),+].into_iter().min().unwrap_or(0)
+            }
+            fn split_rows(self, mid: usize) -> (Self, Self) {
+                #[allow(non_snake_case)]
+                let ($($name,)+) = self;
+                #[allow(non_snake_case)]
+                let ($($name,)+) = ($($name.split_rows(mid),)+);
+                (($($name.0,)+), ($($name.1,)+))
+            }
+        }
+    };
+}
+rows_tuple!(A, B);
+rows_tuple!(A, B, C);
+rows_tuple!(A, B, C, D);
+rows_tuple!(A, B, C, D, E);
+
+/// `f(first, rows)` over tasks of at most [`ROWS_PER_TASK`] rows, the results joined with
+/// `reduce`, where `parts` cut the rows (part `k` starts at row `part_start(k)`, part 0 at
+/// row 0; the balls' runs of the force kernel): the parts are halved as the kernel halves
+/// its runs, each part its own tree of tasks.
+///
+/// Why: with `rayon::join`, the thread that starts a step takes the first half of each
+/// split and the other thread the second, so a part goes to the thread that computes its
+/// run's forces. A ball's sums, position and speed then stay in that core's cache from one
+/// system to the next; cut anywhere else, a share of them comes from the other core's cache
+/// each time. Only the schedule depends on the parts, so `reduce` must not depend on the
+/// grouping (a max, the earliest of two rows) for results to keep their bits.
+pub fn map_reduce_parts<R: Rows, T: Send>(
+    parts: usize,
+    part_start: &(impl Fn(usize) -> usize + Sync),
+    rows: R,
+    f: &(impl Fn(usize, R) -> T + Sync),
+    reduce: &(impl Fn(T, T) -> T + Sync),
+) -> T {
+    let tree = Parts {
+        start: part_start,
+        f,
+        reduce,
+    };
+    tree.from(0..parts.max(1), 0, rows)
+}
+
+/// What [`map_reduce_parts`] hands down its tree of tasks.
+struct Parts<'a, S, F, G> {
+    start: &'a S,
+    f: &'a F,
+    reduce: &'a G,
+}
+
+impl<S, F, G> Parts<'_, S, F, G>
+where
+    S: Fn(usize) -> usize + Sync,
+{
+    /// Parts `range` (the first at row `first`) of `rows`.
+    fn from<R: Rows, T: Send>(&self, range: std::ops::Range<usize>, first: usize, rows: R) -> T
+    where
+        F: Fn(usize, R) -> T + Sync,
+        G: Fn(T, T) -> T + Sync,
+    {
+        if range.len() < 2 {
+            return self.tasks(first, rows);
+        }
+        let half = range.start + range.len() / 2;
+        let mid = (self.start)(half).saturating_sub(first).min(rows.rows());
+        let (low, high) = rows.split_rows(mid);
+        let (a, b) = rayon::join(
+            || self.from(range.start..half, first, low),
+            || self.from(half..range.end, first + mid, high),
+        );
+        (self.reduce)(a, b)
+    }
+
+    /// One part's rows (the first at `first`) in tasks of at most [`ROWS_PER_TASK`], halved.
+    fn tasks<R: Rows, T: Send>(&self, first: usize, rows: R) -> T
+    where
+        F: Fn(usize, R) -> T + Sync,
+        G: Fn(T, T) -> T + Sync,
+    {
+        let n = rows.rows();
+        if n <= ROWS_PER_TASK {
+            return (self.f)(first, rows);
+        }
+        let mid = n.div_ceil(ROWS_PER_TASK) / 2 * ROWS_PER_TASK;
+        let (low, high) = rows.split_rows(mid);
+        let (a, b) = rayon::join(|| self.tasks(first, low), || self.tasks(first + mid, high));
+        (self.reduce)(a, b)
+    }
+}
+
 /// How long a worker kept awake by [`with_workers_awake`] looks for work without finding
 /// any before it stops looking and may fall asleep: longer than the serial gaps between the
 /// systems of a step (tens of microseconds), shorter than a rebuild.
@@ -188,6 +311,83 @@ mod tests {
         assert_eq!(a.to_bits(), b.to_bits());
         assert_eq!(max_by_index(3, |i| i as f64), 2.0);
         assert_eq!(max_by_index(0, |i| i as f64), 0.0);
+    }
+
+    /// Every row goes to one task, once, with its own row number; no task is longer than
+    /// `ROWS_PER_TASK` or crosses a part's start; the result is the same at 1 and 2 threads
+    /// and whatever the parts; starts past the rows, or out of order, only make parts empty.
+    #[test]
+    fn parts_give_each_row_once_and_tasks_stay_inside_their_part() {
+        let n = 5_000;
+        let check = |parts: usize, starts: &[usize]| {
+            let mut seen = vec![0u32; n];
+            let mut first_row = vec![usize::MAX; n];
+            let start = |k: usize| starts[k];
+            let tasks = map_reduce_parts(
+                parts,
+                &start,
+                (&mut seen[..], &mut first_row[..]),
+                &|first, (seen, firsts): (&mut [u32], &mut [usize])| {
+                    assert!(seen.len() <= ROWS_PER_TASK, "a task of {} rows", seen.len());
+                    for (k, (s, f)) in seen.iter_mut().zip(firsts.iter_mut()).enumerate() {
+                        *s += 1;
+                        *f = first + k;
+                    }
+                    vec![(first, first + seen.len())]
+                },
+                &|mut a: Vec<(usize, usize)>, b| {
+                    a.extend(b);
+                    a
+                },
+            );
+            assert!(seen.iter().all(|&s| s == 1), "each row once");
+            assert!(
+                first_row.iter().enumerate().all(|(i, &f)| f == i),
+                "row numbers"
+            );
+            // out of order, a start below an earlier one makes an empty part instead
+            let in_order = starts.windows(2).all(|w| w[0] <= w[1]);
+            for &(lo, hi) in tasks.iter().filter(|_| in_order) {
+                for &s in &starts[..parts.min(starts.len())] {
+                    assert!(
+                        !(lo < s && s < hi),
+                        "task {lo}..{hi} crosses part start {s}"
+                    );
+                }
+            }
+            let rows: Vec<f64> = (0..n).map(|i| (i as f64 * 0.7).sin()).collect();
+            let largest = map_reduce_parts(
+                parts,
+                &start,
+                &rows[..],
+                &|_, r: &[f64]| r.iter().copied().fold(f64::MIN, f64::max),
+                &|a: f64, b: f64| a.max(b),
+            );
+            assert_eq!(largest, rows.iter().copied().fold(f64::MIN, f64::max));
+            tasks.len()
+        };
+        let two = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        for starts in [
+            vec![0],
+            vec![0, 1_700],
+            vec![0, 1_000, 1_001, 4_999],
+            vec![0, 4_000, 2_000],
+            vec![0, 7_000],
+        ] {
+            let one_thread = check(starts.len(), &starts);
+            assert_eq!(two.install(|| check(starts.len(), &starts)), one_thread);
+        }
+        // one part: tasks of `ROWS_PER_TASK`, halved
+        assert_eq!(check(1, &[0]), n.div_ceil(ROWS_PER_TASK));
+        assert_eq!(check(0, &[0]), n.div_ceil(ROWS_PER_TASK));
+        // a part that starts at 1,700: its tasks start there
+        assert_eq!(
+            check(2, &[0, 1_700]),
+            1_700_usize.div_ceil(ROWS_PER_TASK) + (n - 1_700).div_ceil(ROWS_PER_TASK)
+        );
     }
 
     /// A step kept awake gives its result, and its panic, as if it ran alone, and leaves

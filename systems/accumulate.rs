@@ -14,7 +14,7 @@ use super::broadphase::{BallRun, ContactAdjacency};
 use super::contact::row_bits::RowBits;
 use super::step_timing::RunTiming;
 use crate::components::*;
-use crate::parallel::ROWS_PER_TASK;
+use crate::parallel::{ROWS_PER_TASK, map_reduce_parts};
 use crate::resources::ModelFeatures;
 use crate::table::single_chunk;
 
@@ -30,19 +30,37 @@ pub fn reset_forces(
     mut balls: Query<(&mut Force, &mut Torque), With<Ball>>,
     mut walls: Query<&mut WallForce, With<Wall>>,
     features: Res<ModelFeatures>,
+    adjacency: Option<Res<ContactAdjacency>>,
 ) {
     if let Ok(chunks) = balls.contiguous_iter_mut()
         && let Some((mut f, mut t)) = single_chunk(chunks, "balls")
     {
         // in parallel: at two threads a serial fill cost a fifth of the accumulation's time
-        // (docs/performance.md); a fill, so the task size cannot change the result
-        f.bypass_change_detection()
-            .par_chunks_mut(ROWS_PER_TASK)
-            .for_each(|c| c.fill(Force::default()));
+        // (docs/performance.md); a fill, so the tasks cannot change the result. Cut where
+        // the kernel's runs are, so each run's sums are zeroed in its thread's cache
+        let one = ContactAdjacency::default();
+        let (parts, start) = adjacency.as_deref().unwrap_or(&one).ball_parts(f.len());
+        let f = f.bypass_change_detection();
         if features.rotation {
-            t.bypass_change_detection()
-                .par_chunks_mut(ROWS_PER_TASK)
-                .for_each(|c| c.fill(Torque::default()));
+            let t = t.bypass_change_detection();
+            map_reduce_parts(
+                parts,
+                &start,
+                (f, t),
+                &|_, (f, t): (&mut [Force], &mut [Torque])| {
+                    f.fill(Force::default());
+                    t.fill(Torque::default());
+                },
+                &|(), ()| (),
+            );
+        } else {
+            map_reduce_parts(
+                parts,
+                &start,
+                f,
+                &|_, f: &mut [Force]| f.fill(Force::default()),
+                &|(), ()| (),
+            );
         }
     }
     for mut w in walls.iter_mut() {
@@ -98,24 +116,6 @@ pub fn accumulate_forces(
         .is_some_and(|s| std::mem::take(&mut s.0));
     let runs_cover = adj.runs_cover(force.len(), ends.len());
     let outputs = &outputs;
-    let balls = || {
-        if added_by_kernel {
-            // this step's kernel found runs that cover the balls and the rows
-            // (`ContactAdjacency::runs_cover`), and added every run's rows onto its
-            // interior balls
-            gather_run_heads(adj, outputs, force, torque, rotation);
-        } else if runs_cover {
-            let sums = RunSums {
-                runs: &adj.runs,
-                force,
-                torque,
-                timing: None,
-            };
-            accumulate_runs(adj, outputs, sums, rotation);
-        } else {
-            gather_every_ball(adj, outputs, force, torque, rotation);
-        }
-    };
     // the walls' sums beside the balls': after the kernel's pass, the walls were a third of
     // accumulation's time at 2 threads in the peer scene, on one thread
     // (docs/performance.md, "Tenth session")
@@ -128,6 +128,32 @@ pub fn accumulate_forces(
                 }
                 wf.0 += sum;
             }
+        }
+    };
+    if added_by_kernel {
+        // this step's kernel found runs that cover the balls and the rows
+        // (`ContactAdjacency::runs_cover`), and added every run's rows onto its interior
+        // balls: each run's heads gather on the run's thread, the walls beside the first
+        let sums = RunSums {
+            runs: &adj.runs,
+            force,
+            torque,
+            timing: None,
+        };
+        gather_run_heads(adj, outputs, sums, rotation, Some(walls));
+        return;
+    }
+    let balls = || {
+        if runs_cover {
+            let sums = RunSums {
+                runs: &adj.runs,
+                force,
+                torque,
+                timing: None,
+            };
+            accumulate_runs(adj, outputs, sums, rotation);
+        } else {
+            gather_every_ball(adj, outputs, force, torque, rotation);
         }
     };
     rayon::join(balls, walls);
@@ -376,18 +402,39 @@ const HEADS_PER_TASK: usize = 256;
 /// After the force kernel's pass over each run ([`ForcesScattered`]): each run's heads, the
 /// balls before its interior, gather their lists, in tasks of [`HEADS_PER_TASK`] balls, so
 /// that the heads of one run do not fall to one thread. A head takes nothing in the pass,
-/// so it gets `0 + list`, as in [`accumulate_run`].
+/// so it gets `0 + list`, as in [`accumulate_run`]. The runs are halved as the kernel
+/// halves them, so each run's heads start on the thread that computed the run's rows;
+/// `beside` (the walls' sums) runs with the first run.
 fn gather_run_heads(
     adj: &ContactAdjacency,
     c: &ContactOutputs,
-    force: &mut [Force],
-    torque: &mut [Torque],
+    sums: RunSums,
     rotation: bool,
+    beside: Option<impl FnOnce() + Send>,
 ) {
-    for run in &adj.runs {
-        let heads = run.balls_start as usize..(run.interior.min(run.balls_end)) as usize;
-        let (f, t) = (&mut force[heads.clone()], &mut torque[heads.clone()]);
-        gather_balls(adj, c, heads.start, f, t, rotation, HEADS_PER_TASK);
+    match sums.runs {
+        [] => beside.into_iter().for_each(|f| f()),
+        [run] => {
+            let first = run.balls_start as usize;
+            let heads = ((run.interior.min(run.balls_end)) as usize).saturating_sub(first);
+            let heads = heads.min(sums.force.len());
+            let (f, t) = (&mut sums.force[..heads], &mut sums.torque[..heads]);
+            match beside {
+                Some(walls) => {
+                    rayon::join(walls, || {
+                        gather_balls(adj, c, first, f, t, rotation, HEADS_PER_TASK)
+                    });
+                }
+                None => gather_balls(adj, c, first, f, t, rotation, HEADS_PER_TASK),
+            }
+        }
+        _ => {
+            let (low, high) = sums.halves();
+            rayon::join(
+                || gather_run_heads(adj, c, low, rotation, beside),
+                || gather_run_heads(adj, c, high, rotation, None::<fn()>),
+            );
+        }
     }
 }
 
@@ -527,7 +574,13 @@ mod tests {
                         add((e, cf, cm), run, fb, tb);
                     }
                 }
-                gather_run_heads(adj, c, &mut f, &mut t, rotation);
+                let sums = RunSums {
+                    runs: &adj.runs,
+                    force: &mut f,
+                    torque: &mut t,
+                    timing: None,
+                };
+                gather_run_heads(adj, c, sums, rotation, None::<fn()>);
             } else {
                 let sums = RunSums {
                     runs: &adj.runs,

@@ -110,6 +110,27 @@ pub struct ContactAdjacency {
 }
 
 impl ContactAdjacency {
+    /// The parts that systems over every ball cut their tasks into
+    /// ([`map_reduce_parts`](crate::parallel::map_reduce_parts)): the [`BallRun`]s where
+    /// they cut `balls` balls end to end, so that each run's balls stay with the thread that
+    /// computes its forces; one part otherwise. Ball `start(k)` begins part `k`.
+    pub fn ball_parts(&self, balls: usize) -> (usize, impl Fn(usize) -> usize + Sync + '_) {
+        let cover = self.runs.first().is_some_and(|r| r.balls_start == 0)
+            && self
+                .runs
+                .last()
+                .is_some_and(|r| r.balls_end as usize == balls)
+            && self
+                .runs
+                .windows(2)
+                .all(|w| w[0].balls_end == w[1].balls_start);
+        let parts = if cover { self.runs.len() } else { 1 };
+        (parts, move |k: usize| match cover {
+            true => self.runs.get(k).map_or(0, |r| r.balls_start as usize),
+            false => 0,
+        })
+    }
+
     /// Whether the [`BallRun`]s cut `balls` balls and `rows` rows of a table in `(a, b)`
     /// order end to end: then one pass over each run's rows in row order gives each interior
     /// ball its list's sums. The force kernel and accumulation both ask this.
@@ -1318,6 +1339,30 @@ mod tests {
 
     fn pair(a: u32, b: u32) -> ContactEnds {
         ContactEnds { a, b }
+    }
+
+    /// The per-ball systems' parts are the runs where these cut the balls end to end, and
+    /// one part where they do not (no runs, a gap between runs, or runs over other balls).
+    #[test]
+    fn ball_parts_are_the_runs_that_cut_the_balls() {
+        let run = |balls_start: u32, balls_end: u32| BallRun {
+            balls_start,
+            balls_end,
+            ..BallRun::default()
+        };
+        let mut adj = ContactAdjacency::default();
+        let parts = |adj: &ContactAdjacency, balls: usize| {
+            let (n, start) = adj.ball_parts(balls);
+            (0..n).map(start).collect::<Vec<_>>()
+        };
+        assert_eq!(parts(&adj, 10), vec![0]);
+        adj.runs = vec![run(0, 4), run(4, 10)];
+        assert_eq!(parts(&adj, 10), vec![0, 4]);
+        assert_eq!(parts(&adj, 11), vec![0], "runs over other balls");
+        adj.runs = vec![run(0, 4), run(5, 10)];
+        assert_eq!(parts(&adj, 10), vec![0], "a gap between runs");
+        adj.runs = vec![run(1, 4), run(4, 10)];
+        assert_eq!(parts(&adj, 10), vec![0], "runs that do not start at ball 0");
     }
 
     /// A new skin (a restored sample's, or one set from the balls) keeps the scenario's rule.

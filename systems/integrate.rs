@@ -5,14 +5,14 @@
 
 use bevy_ecs::prelude::*;
 use glam::DVec3;
-use rayon::prelude::*;
 
+use super::broadphase::ContactAdjacency;
 #[cfg(test)]
 #[cfg(target_arch = "x86_64")]
 use super::lanes::avx2;
 use super::lanes::{LANES, LaneMask, LaneWork, Lanes, Vec3s, each};
 use crate::components::*;
-use crate::parallel::ROWS_PER_TASK;
+use crate::parallel::map_reduce_parts;
 use crate::resources::{BallTravel, Gravity, Health, LocalDamping, SimClock, TimeStep};
 use crate::table::single_chunk;
 
@@ -298,7 +298,10 @@ impl LaneWork for Rotation<'_> {
     }
 }
 
-#[allow(clippy::type_complexity)]
+/// Moves the balls (set `Integrate`): the leapfrog with local damping; a position or speed
+/// that is not finite stops the run naming the first such ball. A system's parameters are
+/// what it reads, hence their number.
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn integrate_translation(
     mut balls: Query<
         (
@@ -317,6 +320,7 @@ pub fn integrate_translation(
     clock: Res<SimClock>,
     mut health: ResMut<Health>,
     travel: Option<ResMut<BallTravel>>,
+    adjacency: Option<Res<ContactAdjacency>>,
 ) {
     let Ok(chunks) = balls.contiguous_iter_mut() else {
         return;
@@ -328,17 +332,22 @@ pub fn integrate_translation(
     let g = gravity.0;
     let alpha = damping.0;
     // the first bad row, and the largest squared move (max: exact, so the grouping cannot
-    // change it)
-    let (bad, largest): (Option<usize>, f64) = (
-        pos.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
-        vel.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
-        force.par_chunks(ROWS_PER_TASK),
-        mass.par_chunks(ROWS_PER_TASK),
-        motion.par_chunks(ROWS_PER_TASK),
-    )
-        .into_par_iter()
-        .enumerate()
-        .map(|(c, (p, v, f, m, motion))| {
+    // change it); tasks cut where the kernel's runs are, so each run's balls stay on its
+    // thread
+    let one = ContactAdjacency::default();
+    let (parts, start) = adjacency.as_deref().unwrap_or(&one).ball_parts(ids.len());
+    let rows = (
+        pos.bypass_change_detection(),
+        vel.bypass_change_detection(),
+        force,
+        mass,
+        motion,
+    );
+    let (bad, largest): (Option<usize>, f64) = map_reduce_parts(
+        parts,
+        &start,
+        rows,
+        &|first, (p, v, f, m, motion): (&mut [Position], &mut [Velocity], _, _, _)| {
             let kick = Kick { dt, g, alpha };
             let (finite, largest) = Translation {
                 p: &mut *p,
@@ -354,13 +363,11 @@ pub fn integrate_translation(
             }
             let bad = (0..p.len())
                 .find(|&k| !all_finite(p[k].0, v[k].0))
-                .map(|k| c * ROWS_PER_TASK + k);
+                .map(|k| first + k);
             (bad, largest)
-        })
-        .reduce(
-            || (None, 0.0),
-            |(x, lx), (y, ly)| (earliest(x, y), lx.max(ly)),
-        );
+        },
+        &|(x, lx), (y, ly)| (earliest(x, y), lx.max(ly)),
+    );
     if let Some(mut travel) = travel {
         travel.since_taken += largest.sqrt();
         travel.steps += 1;
@@ -406,6 +413,7 @@ pub fn integrate_rotation(
     damping: Res<LocalDamping>,
     clock: Res<SimClock>,
     mut health: ResMut<Health>,
+    adjacency: Option<Res<ContactAdjacency>>,
 ) {
     let Ok(chunks) = balls.contiguous_iter_mut() else {
         return;
@@ -415,15 +423,14 @@ pub fn integrate_rotation(
     };
     let dt = time_step.dt;
     let alpha = damping.0;
-    let bad = (
-        w.bypass_change_detection().par_chunks_mut(ROWS_PER_TASK),
-        torque.par_chunks(ROWS_PER_TASK),
-        inertia.par_chunks(ROWS_PER_TASK),
-        motion.par_chunks(ROWS_PER_TASK),
-    )
-        .into_par_iter()
-        .enumerate()
-        .map(|(c, (w, t, i, motion))| {
+    let one = ContactAdjacency::default();
+    let (parts, start) = adjacency.as_deref().unwrap_or(&one).ball_parts(ids.len());
+    let rows = (w.bypass_change_detection(), torque, inertia, motion);
+    let bad = map_reduce_parts(
+        parts,
+        &start,
+        rows,
+        &|first, (w, t, i, motion): (&mut [AngularVelocity], _, _, _)| {
             // one flag a task, as in `integrate`: the search only when one spin is bad
             let kick = Kick {
                 dt,
@@ -443,9 +450,10 @@ pub fn integrate_rotation(
             }
             (0..w.len())
                 .find(|&k| !w[k].0.is_finite())
-                .map(|k| c * ROWS_PER_TASK + k)
-        })
-        .reduce(|| None, earliest);
+                .map(|k| first + k)
+        },
+        &earliest,
+    );
     if let Some(row) = bad {
         health.fail(
             clock.step,
