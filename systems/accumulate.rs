@@ -38,8 +38,7 @@ pub fn reset_forces(
         // in parallel: at two threads a serial fill cost a fifth of the accumulation's time
         // (docs/performance.md); a fill, so the tasks cannot change the result. Cut where
         // the kernel's runs are, so each run's sums are zeroed in its thread's cache
-        let one = ContactAdjacency::default();
-        let (parts, start) = adjacency.as_deref().unwrap_or(&one).ball_parts(f.len());
+        let (parts, start) = ContactAdjacency::ball_parts(adjacency.as_deref(), f.len());
         let f = f.bypass_change_detection();
         if features.rotation {
             let t = t.bypass_change_detection();

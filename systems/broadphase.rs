@@ -113,9 +113,24 @@ impl ContactAdjacency {
     /// The parts that systems over every ball cut their tasks into
     /// ([`map_reduce_parts`](crate::parallel::map_reduce_parts)): the [`BallRun`]s where
     /// they cut `balls` balls end to end, so that each run's balls stay with the thread that
-    /// computes its forces; one part otherwise. Ball `start(k)` begins part `k`.
-    pub fn ball_parts(&self, balls: usize) -> (usize, impl Fn(usize) -> usize + Sync + '_) {
-        let cover = self.runs.first().is_some_and(|r| r.balls_start == 0)
+    /// computes its forces; one part otherwise (also without an adjacency). Ball `start(k)`
+    /// begins part `k`.
+    pub fn ball_parts(
+        adjacency: Option<&Self>,
+        balls: usize,
+    ) -> (usize, impl Fn(usize) -> usize + Sync + '_) {
+        let runs: &[BallRun] = match adjacency {
+            Some(adj) if adj.runs_cut_balls(balls) => &adj.runs,
+            _ => &[],
+        };
+        (runs.len().max(1), move |k: usize| {
+            runs.get(k).map_or(0, |r| r.balls_start as usize)
+        })
+    }
+
+    /// Whether the [`BallRun`]s cut `balls` balls end to end, from ball 0.
+    fn runs_cut_balls(&self, balls: usize) -> bool {
+        self.runs.first().is_some_and(|r| r.balls_start == 0)
             && self
                 .runs
                 .last()
@@ -123,12 +138,7 @@ impl ContactAdjacency {
             && self
                 .runs
                 .windows(2)
-                .all(|w| w[0].balls_end == w[1].balls_start);
-        let parts = if cover { self.runs.len() } else { 1 };
-        (parts, move |k: usize| match cover {
-            true => self.runs.get(k).map_or(0, |r| r.balls_start as usize),
-            false => 0,
-        })
+                .all(|w| w[0].balls_end == w[1].balls_start)
     }
 
     /// Whether the [`BallRun`]s cut `balls` balls and `rows` rows of a table in `(a, b)`
@@ -140,14 +150,13 @@ impl ContactAdjacency {
         };
         !self.own_first.is_empty()
             && self.offsets.len() == balls + 1
-            && first.balls_start == 0
+            && self.runs_cut_balls(balls)
             && first.rows_start == 0
-            && last.balls_end as usize == balls
             && last.rows_end as usize == rows
             && self
                 .runs
                 .windows(2)
-                .all(|w| w[0].balls_end == w[1].balls_start && w[0].rows_end == w[1].rows_start)
+                .all(|w| w[0].rows_end == w[1].rows_start)
     }
 
     /// Balls whose run adds their rows' forces to them in row order (none without runs).
@@ -1342,7 +1351,8 @@ mod tests {
     }
 
     /// The per-ball systems' parts are the runs where these cut the balls end to end, and
-    /// one part where they do not (no runs, a gap between runs, or runs over other balls).
+    /// one part where they do not (no adjacency, no runs, a gap between runs, or runs over other
+    /// balls).
     #[test]
     fn ball_parts_are_the_runs_that_cut_the_balls() {
         let run = |balls_start: u32, balls_end: u32| BallRun {
@@ -1352,9 +1362,11 @@ mod tests {
         };
         let mut adj = ContactAdjacency::default();
         let parts = |adj: &ContactAdjacency, balls: usize| {
-            let (n, start) = adj.ball_parts(balls);
+            let (n, start) = ContactAdjacency::ball_parts(Some(adj), balls);
             (0..n).map(start).collect::<Vec<_>>()
         };
+        let (n, start) = ContactAdjacency::ball_parts(None, 10);
+        assert_eq!((n, start(0)), (1, 0), "no adjacency: one part");
         assert_eq!(parts(&adj, 10), vec![0]);
         adj.runs = vec![run(0, 4), run(4, 10)];
         assert_eq!(parts(&adj, 10), vec![0, 4]);

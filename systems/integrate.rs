@@ -334,8 +334,7 @@ pub fn integrate_translation(
     // the first bad row, and the largest squared move (max: exact, so the grouping cannot
     // change it); tasks cut where the kernel's runs are, so each run's balls stay on its
     // thread
-    let one = ContactAdjacency::default();
-    let (parts, start) = adjacency.as_deref().unwrap_or(&one).ball_parts(ids.len());
+    let (parts, start) = ContactAdjacency::ball_parts(adjacency.as_deref(), ids.len());
     let rows = (
         pos.bypass_change_detection(),
         vel.bypass_change_detection(),
@@ -423,8 +422,7 @@ pub fn integrate_rotation(
     };
     let dt = time_step.dt;
     let alpha = damping.0;
-    let one = ContactAdjacency::default();
-    let (parts, start) = adjacency.as_deref().unwrap_or(&one).ball_parts(ids.len());
+    let (parts, start) = ContactAdjacency::ball_parts(adjacency.as_deref(), ids.len());
     let rows = (w.bypass_change_detection(), torque, inertia, motion);
     let bad = map_reduce_parts(
         parts,

@@ -113,14 +113,16 @@ impl RunTiming {
 
     /// After a step's pass over `runs` runs: adds each run's wait from its end to the last.
     pub fn close_step(&self, runs: usize) {
-        let runs = runs.min(TIMED_RUNS);
-        let ends: Vec<u64> = self.ends[..runs]
+        // two passes over the ends, so that a timed step allocates nothing
+        let ends = &self.ends[..runs.min(TIMED_RUNS)];
+        let last = ends
             .iter()
-            .map(|e| e.swap(0, Ordering::Relaxed))
-            .collect();
-        let last = ends.iter().copied().max().unwrap_or(0);
+            .map(|e| e.load(Ordering::Relaxed))
+            .max()
+            .unwrap_or(0);
         for (w, e) in self.waited.iter().zip(ends) {
-            w.fetch_add(last.saturating_sub(e), Ordering::Relaxed);
+            let end = e.swap(0, Ordering::Relaxed);
+            w.fetch_add(last.saturating_sub(end), Ordering::Relaxed);
         }
     }
 
